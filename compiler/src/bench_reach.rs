@@ -1,0 +1,160 @@
+//! `shieldc bench-reach`: speed and tightness of the reach engine.
+//!
+//! Speed: wall time of computing every tube and footprint of a spec, over
+//! several runs (median and max), plus per-tube time and step counts.
+//! Tightness: for each displacement, the tube's largest x/y half-width about
+//! the reference divided by the largest x/y deviation from the reference seen
+//! in simulated samples (corners plus uniform random states of the guard).
+
+use crate::compile::{self, CompileConfig};
+use crate::model;
+use crate::reach;
+use crate::spec::ShieldSpec;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use std::time::Instant;
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct FlightBench {
+    pub d: [i32; 2],
+    pub verified: bool,
+    pub steps: usize,
+    pub micros: f64,
+    pub tube_half_width_xy: f64,
+    pub sample_deviation_xy: Option<f64>,
+    pub ratio: Option<f64>,
+}
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct ReachBench {
+    pub spec: String,
+    pub flights: usize,
+    pub verified: usize,
+    pub threads: usize,
+    pub runs: usize,
+    pub wall_seconds: Vec<f64>,
+    pub median_seconds: f64,
+    pub max_seconds: f64,
+    pub per_flight: Vec<FlightBench>,
+}
+
+fn sample_deviation(spec: &ShieldSpec, d: [i32; 2], t_end: f64, samples: usize, seed: u64) -> f64 {
+    let prob = compile::flight_problem(spec, d);
+    let g = prob.guard;
+    let alt = spec.grid.altitude;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let starts: Vec<[f64; 9]> = (0..samples)
+        .map(|k| {
+            core::array::from_fn(|j| {
+                let u = if k < 512 {
+                    if k >> j & 1 == 1 {
+                        1.0
+                    } else {
+                        -1.0
+                    }
+                } else {
+                    rng.random_range(-1.0..=1.0)
+                };
+                if j == 2 {
+                    alt + g[j] * u
+                } else {
+                    g[j] * u
+                }
+            })
+        })
+        .collect();
+    starts
+        .par_iter()
+        .map(|x0| {
+            let mut m: f64 = 0.0;
+            let n = (t_end / 2e-3).ceil() as usize;
+            model::simulate(&prob.params, &prob.leg, *x0, 0.0, t_end, n, |t, x| {
+                let r = model::reference(&prob.params, &prob.leg, t);
+                m = m.max((x[0] - r.pos[0]).abs()).max((x[1] - r.pos[1]).abs());
+            });
+            m
+        })
+        .reduce(|| 0.0, f64::max)
+}
+
+pub fn run(
+    spec: &ShieldSpec,
+    cfg: &CompileConfig,
+    runs: usize,
+    tightness_samples: Option<usize>,
+) -> ReachBench {
+    let mut wall = Vec::new();
+    for _ in 0..runs.max(1) {
+        let t0 = Instant::now();
+        let f = compile::compile_flights(spec, cfg, &|| {});
+        std::hint::black_box(&f);
+        wall.push(t0.elapsed().as_secs_f64());
+    }
+    let mut sorted = wall.clone();
+    sorted.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    // Per-flight, single-threaded timings (one pass).
+    let per_flight: Vec<FlightBench> = compile::displacements(spec.grid.rows, spec.grid.cols)
+        .into_iter()
+        .map(|d| {
+            let prob = compile::flight_problem(spec, d);
+            let t0 = Instant::now();
+            let tube = reach::tube(&prob, &cfg.reach);
+            let micros = t0.elapsed().as_secs_f64() * 1e6;
+            let dev = tightness_samples
+                .map(|n| sample_deviation(spec, d, tube.t_end, n, 7 + (d[0] * 131 + d[1]) as u64));
+            FlightBench {
+                d,
+                verified: tube.status == crate::flight::Status::Verified,
+                steps: tube.steps.len(),
+                micros,
+                tube_half_width_xy: tube.max_half_width_xy,
+                sample_deviation_xy: dev,
+                ratio: dev.map(|s| tube.max_half_width_xy / s),
+            }
+        })
+        .collect();
+    ReachBench {
+        spec: spec.name.clone(),
+        flights: per_flight.len(),
+        verified: per_flight.iter().filter(|f| f.verified).count(),
+        threads: rayon::current_num_threads(),
+        runs: wall.len(),
+        median_seconds: sorted[sorted.len() / 2],
+        max_seconds: *sorted.last().unwrap(),
+        wall_seconds: wall,
+        per_flight,
+    }
+}
+
+pub fn format(b: &ReachBench) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{}: {} flights ({} verified), {} threads, {} runs: median {:.3} s, max {:.3} s",
+        b.spec, b.flights, b.verified, b.threads, b.runs, b.median_seconds, b.max_seconds
+    );
+    let steps: usize = b.per_flight.iter().map(|f| f.steps).sum();
+    let us: f64 = b.per_flight.iter().map(|f| f.micros).sum();
+    let _ = writeln!(
+        s,
+        "per tube (1 thread): mean {:.0} µs, {} steps total, {:.1} µs/step",
+        us / b.flights as f64,
+        steps,
+        us / steps.max(1) as f64
+    );
+    let ratios: Vec<f64> = b.per_flight.iter().filter_map(|f| f.ratio).collect();
+    if !ratios.is_empty() {
+        let mut r = ratios.clone();
+        r.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        let _ = writeln!(
+            s,
+            "tightness (tube half-width / sampled deviation, x/y): min {:.3}, median {:.3}, max {:.3}",
+            r[0],
+            r[r.len() / 2],
+            r[r.len() - 1]
+        );
+    }
+    s
+}

@@ -1,0 +1,122 @@
+//! The compile pipeline: a shield spec → one flight problem per displacement
+//! → sound tubes (in parallel) → footprints.
+//!
+//! Translation invariance (MODEL.md): the closed loop depends on position
+//! only through `r - r_d`, so the flight from cell `a` to cell `b` is the
+//! flight from the origin to `b - a`, translated. An R×C grid therefore needs
+//! `(2R-1)(2C-1)` flights. They are independent and computed with rayon;
+//! results are collected in displacement order, and every flight's
+//! computation is sequential and deterministic, so the output is bit-for-bit
+//! the same whatever the thread count.
+
+use crate::flight::Flight;
+use crate::footprint::{self, FootprintConfig};
+use crate::model::{Leg, Params};
+use crate::reach::{self, FlightProblem, ReachConfig};
+use crate::spec::ShieldSpec;
+use rayon::prelude::*;
+
+/// Compiler tuning; soundness does not depend on it.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct CompileConfig {
+    pub reach: ReachConfig,
+    /// Longest footprint window (s).
+    pub max_window: f64,
+}
+
+impl Default for CompileConfig {
+    fn default() -> Self {
+        CompileConfig {
+            reach: ReachConfig::default(),
+            max_window: 0.25,
+        }
+    }
+}
+
+/// The model parameters of a spec.
+pub fn params(spec: &ShieldSpec) -> Params {
+    let d = &spec.drone;
+    Params {
+        mass: d.mass,
+        v_max: d.v_max,
+        a_max: d.a_max,
+        t_min: d.t_min,
+        kp_z: d.kp_z,
+        kd_z: d.kd_z,
+        kp_xy: d.kp_xy,
+        kd_xy: d.kd_xy,
+        k_att: d.k_att,
+    }
+}
+
+/// `Grd` half-widths in state order.
+pub fn guard_half_widths(spec: &ShieldSpec) -> [f64; 9] {
+    let g = &spec.guard;
+    [g.xy, g.xy, g.z, g.v, g.v, g.v, g.att, g.att, g.psi]
+}
+
+/// All displacements of the grid in table order: `dr` major, then `dc`,
+/// each ascending from `-(n-1)` to `n-1`.
+pub fn displacements(rows: u32, cols: u32) -> Vec<[i32; 2]> {
+    let (r, c) = (rows as i32, cols as i32);
+    let mut out = Vec::with_capacity(((2 * r - 1) * (2 * c - 1)) as usize);
+    for dr in -(r - 1)..r {
+        for dc in -(c - 1)..c {
+            out.push([dr, dc]);
+        }
+    }
+    out
+}
+
+/// The flight problem for displacement `d = (dr, dc)`, in coordinates
+/// relative to the start cell's centre (x east = columns, y = rows).
+pub fn flight_problem(spec: &ShieldSpec, d: [i32; 2]) -> FlightProblem {
+    let p = params(spec);
+    let l = spec.grid.cell_size;
+    let z = spec.grid.altitude;
+    let leg = Leg::new(&p, [0.0, 0.0, z], [d[1] as f64 * l, d[0] as f64 * l, z]);
+    FlightProblem {
+        params: p,
+        leg,
+        guard: guard_half_widths(spec),
+        z_band: (spec.safety.z_min, spec.safety.z_max),
+        settle_max: spec.safety.settle_max,
+    }
+}
+
+/// Computes one flight: tube and footprint.
+pub fn compile_flight(spec: &ShieldSpec, cfg: &CompileConfig, d: [i32; 2]) -> Flight {
+    let prob = flight_problem(spec, d);
+    let tube = reach::tube(&prob, &cfg.reach);
+    let fp = FootprintConfig {
+        cell_size: spec.grid.cell_size,
+        radius: spec.drone.radius,
+        max_window: cfg.max_window,
+    };
+    let windows = footprint::windows(&fp, &tube.steps);
+    Flight {
+        d,
+        duration: prob.leg.duration,
+        status: tube.status,
+        t_end: tube.t_end,
+        steps: tube.steps,
+        windows,
+    }
+}
+
+/// Computes every flight of the spec in parallel, in table order.
+/// `progress` is called once per finished flight (from worker threads).
+pub fn compile_flights(
+    spec: &ShieldSpec,
+    cfg: &CompileConfig,
+    progress: &(dyn Fn() + Sync),
+) -> Vec<Flight> {
+    displacements(spec.grid.rows, spec.grid.cols)
+        .into_par_iter()
+        .map(|d| {
+            let f = compile_flight(spec, cfg, d);
+            progress();
+            f
+        })
+        .collect()
+}

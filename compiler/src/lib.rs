@@ -1,0 +1,23 @@
+//! `shieldc`: the FoRShield offline compiler.
+//!
+//! Data flows spec → [`model`] → [`reach`] (sound tubes) → [`footprint`]
+//! (cells per time window) → table. See `docs/ARCHITECTURE.md`.
+
+pub mod archive;
+pub mod bench;
+pub mod bench_reach;
+pub mod build;
+pub mod compile;
+pub mod flight;
+pub mod footprint;
+pub mod inspect;
+pub mod interval;
+pub mod model;
+pub mod plot;
+pub mod provenance;
+pub mod query;
+pub mod reach;
+pub mod scalar;
+pub mod spec;
+pub mod table;
+pub mod verify;

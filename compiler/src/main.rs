@@ -1,0 +1,475 @@
+//! `shieldc` command line: a thin layer over the `shieldc` library.
+//!
+//! Exit codes (SHIELD.md): 0 success, 2 bad input (with a message naming
+//! file, line, column, key and expectation for spec files), 1 any other
+//! failure — including a table that fails its format or hash check, which is
+//! never answered from.
+
+use clap::{Parser, Subcommand};
+use forshield_runtime::{Obs, Phase, TableFile, Tank};
+use indicatif::{ProgressBar, ProgressStyle};
+use shieldc::compile::CompileConfig;
+use shieldc::{archive, bench_reach, build, inspect, provenance, query, spec, verify};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "shieldc",
+    version,
+    about = "FoRShield compiler: sound reachtubes of the pinned quadcopter, compiled into a content-hashed safety table."
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Compile a shield spec into tables/<name>-<hash16>.shield (a no-op if it exists).
+    Build {
+        /// Shield spec (TOML; see SCENARIOS.md).
+        spec: PathBuf,
+        /// Output directory (default: the workspace's tables/).
+        #[arg(long)]
+        out_dir: Option<PathBuf>,
+        /// Print {"path", "hash", "flights", "verified", "seconds"} instead.
+        #[arg(long)]
+        json: bool,
+        /// Worker threads (default: all cores). The output does not depend on it.
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Reach-engine step in seconds (tuning; soundness does not depend on it).
+        #[arg(long)]
+        step: Option<f64>,
+    },
+    /// Show what a table holds (read from the file).
+    Inspect {
+        table: PathBuf,
+        /// The JSON document of SHIELD.md.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Ask the runtime whether goals are safe on a scenario's map.
+    Query {
+        /// Scenario (TOML).
+        scenario: PathBuf,
+        /// Drone cell "R,C".
+        #[arg(long, value_parser = parse_cell)]
+        cell: (u32, u32),
+        /// Tank state.
+        #[arg(long, default_value = "empty", value_parser = ["empty", "full"])]
+        tank: String,
+        /// Seconds since the last environment transition, or "unknown".
+        #[arg(long, default_value = "unknown")]
+        phase: String,
+        /// Goal cell "R,C".
+        #[arg(long, value_parser = parse_cell, conflicts_with = "all", required_unless_present = "all")]
+        goal: Option<(u32, u32)>,
+        /// Answer every goal.
+        #[arg(long)]
+        all: bool,
+        /// Table (default: the one built from the scenario's shield spec).
+        #[arg(long)]
+        table: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Monte Carlo check of the table's tubes against simulated flights.
+    Verify {
+        table: PathBuf,
+        /// Initial states per flight (≥ 512 includes all guard-box corners).
+        #[arg(long, default_value_t = 200)]
+        samples: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        #[arg(long)]
+        json: bool,
+    },
+    /// SVG of one flight's tube and footprint, or of a scenario's safe goals.
+    Plot {
+        table: PathBuf,
+        /// Displacement "DR,DC".
+        #[arg(long, value_parser = parse_disp, conflicts_with = "scenario", required_unless_present = "scenario")]
+        flight: Option<(i32, i32)>,
+        /// Scenario whose safe goals to draw.
+        #[arg(long)]
+        scenario: Option<PathBuf>,
+        /// Output SVG file.
+        #[arg(short = 'o', long)]
+        out: PathBuf,
+    },
+    /// Latency of the runtime's check and safe_goals on a scenario's map.
+    Bench {
+        table: PathBuf,
+        scenario: PathBuf,
+        #[arg(long, default_value_t = 200_000)]
+        queries: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Speed and tightness of the reach engine on a spec (no files written).
+    BenchReach {
+        spec: PathBuf,
+        #[arg(long, default_value_t = 5)]
+        runs: usize,
+        /// Sampled flights per displacement for the tightness ratio (0: skip).
+        #[arg(long, default_value_t = 1000)]
+        samples: usize,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// A failure and its exit code.
+enum Fail {
+    /// Exit 2.
+    Input(String),
+    /// Exit 1.
+    Other(String),
+}
+
+fn parse_cell(s: &str) -> Result<(u32, u32), String> {
+    let (a, b) = s
+        .split_once(',')
+        .ok_or_else(|| format!("expected R,C, found {s:?}"))?;
+    Ok((
+        a.trim().parse().map_err(|_| format!("bad row {a:?}"))?,
+        b.trim().parse().map_err(|_| format!("bad column {b:?}"))?,
+    ))
+}
+
+fn parse_disp(s: &str) -> Result<(i32, i32), String> {
+    let (a, b) = s
+        .split_once(',')
+        .ok_or_else(|| format!("expected DR,DC, found {s:?}"))?;
+    Ok((
+        a.trim()
+            .parse()
+            .map_err(|_| format!("bad row offset {a:?}"))?,
+        b.trim()
+            .parse()
+            .map_err(|_| format!("bad column offset {b:?}"))?,
+    ))
+}
+
+fn default_tables_dir() -> PathBuf {
+    let d = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join("tables");
+    d.canonicalize().unwrap_or(d)
+}
+
+fn open_table(path: &Path) -> Result<TableFile, Fail> {
+    TableFile::open(path).map_err(|e| Fail::Other(format!("{}: {e}", path.display())))
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(Fail::Input(m)) => {
+            eprintln!("error: {m}");
+            ExitCode::from(2)
+        }
+        Err(Fail::Other(m)) => {
+            eprintln!("error: {m}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn load_spec(path: &Path) -> Result<spec::ShieldSpec, Fail> {
+    spec::load_spec(path).map_err(|e| Fail::Input(e.to_string()))
+}
+
+fn load_scenario(path: &Path) -> Result<spec::Scenario, Fail> {
+    spec::load_scenario(path).map_err(|e| Fail::Input(e.to_string()))
+}
+
+fn run(cli: Cli) -> Result<(), Fail> {
+    match cli.cmd {
+        Cmd::Build {
+            spec,
+            out_dir,
+            json,
+            threads,
+            step,
+        } => {
+            let s = load_spec(&spec)?;
+            let mut cfg = CompileConfig::default();
+            if let Some(h) = step {
+                if !(h.is_finite() && h > 0.0 && h <= 0.1) {
+                    return Err(Fail::Input(format!(
+                        "--step: expected a number in (0, 0.1], found {h}"
+                    )));
+                }
+                cfg.reach.step = h;
+            }
+            if let Some(n) = threads {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(n.max(1))
+                    .build_global()
+                    .map_err(|e| Fail::Other(e.to_string()))?;
+            }
+            let out_dir = out_dir.unwrap_or_else(default_tables_dir);
+            let n = shieldc::compile::displacements(s.grid.rows, s.grid.cols).len() as u64;
+            let bar = if json {
+                ProgressBar::hidden()
+            } else {
+                ProgressBar::new(n)
+            };
+            bar.set_style(
+                ProgressStyle::with_template(
+                    "{spinner} {msg} [{bar:40}] {pos}/{len} flights, {elapsed} (eta {eta})",
+                )
+                .unwrap()
+                .progress_chars("=> "),
+            );
+            bar.set_message(format!("compiling {}", s.name));
+            let b = build::build(&s, &cfg, &out_dir, &|| bar.inc(1))
+                .map_err(|e| Fail::Other(e.to_string()))?;
+            bar.finish_and_clear();
+            if json {
+                println!(
+                    "{}",
+                    serde_json::json!({"path": b.path, "hash": b.hash, "flights": b.flights, "verified": b.verified, "seconds": b.seconds})
+                );
+            } else {
+                println!(
+                    "{}: {} flights, {} verified, {:.3} s, {} bytes{}",
+                    s.name,
+                    b.flights,
+                    b.verified,
+                    b.seconds,
+                    b.bytes,
+                    if b.existed { " (already built)" } else { "" }
+                );
+                println!("{}", b.path.display());
+            }
+            Ok(())
+        }
+        Cmd::Inspect { table, json } => {
+            let f = open_table(&table)?;
+            let t = f.table();
+            if json {
+                let v = inspect::to_json(&t).map_err(Fail::Other)?;
+                println!(
+                    "{}",
+                    serde_json::to_string(&v).map_err(|e| Fail::Other(e.to_string()))?
+                );
+            } else {
+                print!("{}", inspect::summary(&t, f.bytes().len()));
+            }
+            Ok(())
+        }
+        Cmd::Query {
+            scenario,
+            cell,
+            tank,
+            phase,
+            goal,
+            all,
+            table,
+            json,
+        } => {
+            let sc = load_scenario(&scenario)?;
+            let table_path = match table {
+                Some(p) => p,
+                None => {
+                    let cfg = CompileConfig::default();
+                    build::existing(&default_tables_dir(), &sc.shield, &cfg)
+                        .map(|b| b.path)
+                        .ok_or_else(|| {
+                            Fail::Other(format!(
+                                "no table built for {}; run `shieldc build {}` or pass --table",
+                                sc.shield.name,
+                                sc.shield_path.display()
+                            ))
+                        })?
+                }
+            };
+            let f = open_table(&table_path)?;
+            let t = f.table();
+            let phase = if phase == "unknown" {
+                Phase::Unknown
+            } else {
+                let p: f64 = phase.parse().map_err(|_| {
+                    Fail::Input(format!(
+                        "--phase: expected seconds or \"unknown\", found {phase:?}"
+                    ))
+                })?;
+                if !(p.is_finite() && p >= 0.0 && p < sc.fire.period) {
+                    return Err(Fail::Input(format!(
+                        "--phase: expected a value in [0, {}), found {p}",
+                        sc.fire.period
+                    )));
+                }
+                Phase::Known(p)
+            };
+            if cell.0 >= sc.rows || cell.1 >= sc.cols {
+                return Err(Fail::Input(format!(
+                    "--cell {},{} is outside the {}×{} grid",
+                    cell.0, cell.1, sc.rows, sc.cols
+                )));
+            }
+            let tank = if tank == "full" {
+                Tank::Full
+            } else {
+                Tank::Empty
+            };
+            let obs = Obs { cell, tank, phase };
+            let goals: Vec<(u32, u32)> = if all {
+                (0..sc.rows)
+                    .flat_map(|r| (0..sc.cols).map(move |c| (r, c)))
+                    .collect()
+            } else {
+                let g = goal.expect("clap requires --goal or --all");
+                if g.0 >= sc.rows || g.1 >= sc.cols {
+                    return Err(Fail::Input(format!(
+                        "--goal {},{} is outside the {}×{} grid",
+                        g.0, g.1, sc.rows, sc.cols
+                    )));
+                }
+                vec![g]
+            };
+            let answers = query::answer(&t, &sc, obs, &goals).map_err(Fail::Other)?;
+            if json {
+                let v: Vec<_> = answers
+                    .iter()
+                    .map(|(g, v)| query::verdict_json(*g, v))
+                    .collect();
+                let out = if all {
+                    serde_json::json!(v)
+                } else {
+                    v[0].clone()
+                };
+                println!("{out}");
+            } else {
+                for (g, v) in &answers {
+                    println!(
+                        "({}, {}) -> ({}, {}): {}",
+                        cell.0,
+                        cell.1,
+                        g.0,
+                        g.1,
+                        query::reason_text(v)
+                    );
+                }
+            }
+            Ok(())
+        }
+        Cmd::Verify {
+            table,
+            samples,
+            seed,
+            json,
+        } => {
+            let f = open_table(&table)?;
+            let t = f.table();
+            let prov =
+                provenance::decode(t.provenance_bytes()).map_err(|e| Fail::Other(e.to_string()))?;
+            let arch = archive::decode(t.archive_bytes(), 1 << 31)
+                .map_err(|e| Fail::Other(e.to_string()))?;
+            if arch.len() != t.flight_count() {
+                return Err(Fail::Other(
+                    "tube archive does not match the flights".into(),
+                ));
+            }
+            let r = verify::run(&t, &prov, &arch, samples, seed);
+            if json {
+                println!("{}", serde_json::to_string(&r).unwrap());
+            } else {
+                println!(
+                    "{} verified flights × {} samples: {} simulated states checked, {} violations",
+                    r.flights_checked,
+                    r.samples,
+                    r.states_checked,
+                    r.violations.len()
+                );
+                for v in &r.violations {
+                    println!("  {v}");
+                }
+            }
+            if r.violations.is_empty() {
+                Ok(())
+            } else {
+                Err(Fail::Other("sampled flights escaped the tube".into()))
+            }
+        }
+        Cmd::Plot {
+            table,
+            flight,
+            scenario,
+            out,
+        } => {
+            let f = open_table(&table)?;
+            let t = f.table();
+            let svg = if let Some((dr, dc)) = flight {
+                let fv = t.flight(dr, dc).ok_or_else(|| {
+                    Fail::Input(format!(
+                        "--flight {dr},{dc}: no such displacement in the table"
+                    ))
+                })?;
+                let arch = archive::decode(t.archive_bytes(), 1 << 31)
+                    .map_err(|e| Fail::Other(e.to_string()))?;
+                let boxes = arch
+                    .get(fv.index() as usize)
+                    .ok_or_else(|| Fail::Other("tube archive does not match the flights".into()))?;
+                shieldc::plot::flight_svg(&t.geometry(), fv, boxes)
+            } else {
+                let sc = load_scenario(scenario.as_deref().expect("clap requires one"))?;
+                shieldc::plot::scenario_svg(&t, &sc).map_err(Fail::Other)?
+            };
+            write_atomic_file(&out, svg.as_bytes())
+                .map_err(|e| Fail::Other(format!("{}: {e}", out.display())))?;
+            println!("{}", out.display());
+            Ok(())
+        }
+        Cmd::Bench {
+            table,
+            scenario,
+            queries,
+            seed,
+            json,
+        } => {
+            let f = open_table(&table)?;
+            let sc = load_scenario(&scenario)?;
+            let r = shieldc::bench::run(&f.table(), &sc, queries, seed);
+            if json {
+                println!("{}", serde_json::to_string(&r).unwrap());
+            } else {
+                print!("{}", shieldc::bench::format_report(&r));
+            }
+            Ok(())
+        }
+        Cmd::BenchReach {
+            spec,
+            runs,
+            samples,
+            json,
+        } => {
+            let s = load_spec(&spec)?;
+            let r = bench_reach::run(
+                &s,
+                &CompileConfig::default(),
+                runs,
+                (samples > 0).then_some(samples),
+            );
+            if json {
+                println!("{}", serde_json::to_string(&r).unwrap());
+            } else {
+                print!("{}", bench_reach::format(&r));
+            }
+            Ok(())
+        }
+    }
+}
+
+fn write_atomic_file(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let tmp = path.with_extension("svg.tmp");
+    std::fs::write(&tmp, bytes)?;
+    std::fs::rename(&tmp, path)
+}

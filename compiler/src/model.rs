@@ -1,0 +1,337 @@
+//! The pinned quadcopter closed loop of `MODEL.md`, written once over
+//! [`Scalar`].
+//!
+//! The model is the single owner of the dynamics: the reach engine
+//! (`reach`), the simulators used by `verify`, the learner's plant and its
+//! Line/Sim baselines all call these functions. Constants are the IEEE
+//! doubles nearest to the decimal literals of `MODEL.md` (`g = 9.81` is the
+//! double `9.81`); the model *is* the computation with those doubles.
+//!
+//! A key fact the reach engine relies on: started on the reference (position,
+//! velocity and attitude of `reference`), the closed loop follows it exactly,
+//! because the feed-forward is the differential-flatness inverse (Mellinger &
+//! Kumar, ICRA 2011) and every feedback term vanishes at zero error. So the
+//! nominal trajectory of every flight is known in closed form and the reach
+//! engine works on the deviation `e = x - x_ref(t)`, whose dynamics have the
+//! equilibrium `e = 0` ([`deviation_field`]).
+
+use crate::scalar::Scalar;
+
+/// Gravity (m/s²), MODEL.md.
+pub const G: f64 = 9.81;
+/// Peak |sigma'| and |sigma''| on [0, 1] (MODEL.md's T(d)).
+pub const SIGMA1_PEAK: f64 = 35.0 / 16.0;
+pub const SIGMA2_PEAK: f64 = 7.513188404399293;
+
+/// Drone and controller parameters (MODEL.md table).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Params {
+    pub mass: f64,
+    pub v_max: f64,
+    pub a_max: f64,
+    pub t_min: f64,
+    pub kp_z: f64,
+    pub kd_z: f64,
+    pub kp_xy: f64,
+    pub kd_xy: f64,
+    pub k_att: f64,
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        Params {
+            mass: 1.5,
+            v_max: 4.0,
+            a_max: 2.5,
+            t_min: 2.0,
+            kp_z: 4.0,
+            kd_z: 4.0,
+            kp_xy: 2.0,
+            kd_xy: 3.0,
+            k_att: 10.0,
+        }
+    }
+}
+
+impl Params {
+    /// Reference duration `T(d)` for a flight of length `d` metres.
+    pub fn duration(&self, d: f64) -> f64 {
+        if d == 0.0 {
+            return self.t_min;
+        }
+        let tv = SIGMA1_PEAK * d / self.v_max;
+        let ta = (SIGMA2_PEAK * d / self.a_max).sqrt();
+        self.t_min.max(tv).max(ta)
+    }
+}
+
+/// One goal-to-goal leg: rest at `r0` to rest at `r1` in `duration` seconds.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Leg {
+    pub r0: [f64; 3],
+    pub r1: [f64; 3],
+    pub duration: f64,
+}
+
+impl Leg {
+    pub fn new(p: &Params, r0: [f64; 3], r1: [f64; 3]) -> Leg {
+        let d =
+            ((r1[0] - r0[0]).powi(2) + (r1[1] - r0[1]).powi(2) + (r1[2] - r0[2]).powi(2)).sqrt();
+        Leg {
+            r0,
+            r1,
+            duration: p.duration(d),
+        }
+    }
+}
+
+/// The reference and the feed-forward at one time (or over a time interval,
+/// for `S = Iv`).
+#[derive(Clone, Copy, Debug)]
+pub struct RefPoint<S> {
+    pub pos: [S; 3],
+    pub vel: [S; 3],
+    pub acc: [S; 3],
+    pub jerk: [S; 3],
+    pub gamma_ff: S,
+    pub phi_d: S,
+    pub theta_d: S,
+    pub dphi_d: S,
+    pub dtheta_d: S,
+    pub omega_ff: [S; 3],
+}
+
+impl<S: Copy> RefPoint<S> {
+    pub fn map<T>(&self, f: impl Fn(S) -> T) -> RefPoint<T> {
+        RefPoint {
+            pos: self.pos.map(&f),
+            vel: self.vel.map(&f),
+            acc: self.acc.map(&f),
+            jerk: self.jerk.map(&f),
+            gamma_ff: f(self.gamma_ff),
+            phi_d: f(self.phi_d),
+            theta_d: f(self.theta_d),
+            dphi_d: f(self.dphi_d),
+            dtheta_d: f(self.dtheta_d),
+            omega_ff: self.omega_ff.map(&f),
+        }
+    }
+}
+
+/// `sigma` and its first three derivatives at `u` (no clamping).
+pub fn septic<S: Scalar>(u: S) -> [S; 4] {
+    let c = S::cst;
+    let s0 = u * u * u * u * (c(35.0) + u * (c(-84.0) + u * (c(70.0) + u * c(-20.0))));
+    let s1 = u * u * u * (c(140.0) + u * (c(-420.0) + u * (c(420.0) + u * c(-140.0))));
+    let s2 = u * u * (c(420.0) + u * (c(-1680.0) + u * (c(2100.0) + u * c(-840.0))));
+    let s3 = u * (c(840.0) + u * (c(-5040.0) + u * (c(8400.0) + u * c(-4200.0))));
+    [s0, s1, s2, s3]
+}
+
+/// Flatness feed-forward from the reference's acceleration and jerk.
+///
+/// Requires `Az = az + g > 0` (the drone is never commanded into free fall;
+/// guaranteed when `a_max < g`), so `atan2(Ax, Az) = atan(Ax / Az)` and
+/// `atan2(-Ay, rho) = atan(-Ay / rho)`.
+pub fn feed_forward<S: Scalar>(
+    p: &Params,
+    pos: [S; 3],
+    vel: [S; 3],
+    acc: [S; 3],
+    jerk: [S; 3],
+) -> RefPoint<S> {
+    let ax = acc[0];
+    let ay = acc[1];
+    let az = acc[2] + S::cst(G);
+    let (jx, jy, jz) = (jerk[0], jerk[1], jerk[2]);
+    let norm_a = (ax.sqr() + ay.sqr() + az.sqr()).sqrt();
+    let rho2 = ax.sqr() + az.sqr();
+    let rho = rho2.sqrt();
+    let theta_d = (ax / az).atan();
+    let phi_d = (-ay / rho).atan();
+    let dtheta_d = (az * jx - ax * jz) / rho2;
+    let drho = (ax * jx + az * jz) / rho;
+    let dphi_d = (rho * (-jy) + ay * drho) / (ay.sqr() + rho2);
+    let omega_ff = [dphi_d, phi_d.cos() * dtheta_d, -(phi_d.sin() * dtheta_d)];
+    RefPoint {
+        pos,
+        vel,
+        acc,
+        jerk,
+        gamma_ff: norm_a.scale(p.mass),
+        phi_d,
+        theta_d,
+        dphi_d,
+        dtheta_d,
+        omega_ff,
+    }
+}
+
+/// The reference at time `t` (f64).
+pub fn reference(p: &Params, leg: &Leg, t: f64) -> RefPoint<f64> {
+    let big_t = leg.duration;
+    let u = (t / big_t).clamp(0.0, 1.0);
+    let [s0, s1, s2, s3] = septic(u);
+    let mut pos = [0.0; 3];
+    let mut vel = [0.0; 3];
+    let mut acc = [0.0; 3];
+    let mut jerk = [0.0; 3];
+    for i in 0..3 {
+        let dl = leg.r1[i] - leg.r0[i];
+        pos[i] = leg.r0[i] + dl * s0;
+        vel[i] = dl * s1 / big_t;
+        acc[i] = dl * s2 / (big_t * big_t);
+        jerk[i] = dl * s3 / (big_t * big_t * big_t);
+    }
+    feed_forward(p, pos, vel, acc, jerk)
+}
+
+/// Commanded inputs of the closed loop: `(gamma, omega)`.
+///
+/// `e_r = r_d - r`, `e_v = r_d' - r'` (desired minus actual), `att` the
+/// actual `(phi, theta, psi)`.
+pub fn controller<S: Scalar>(
+    p: &Params,
+    rf: &RefPoint<S>,
+    e_r: [S; 3],
+    e_v: [S; 3],
+    att: [S; 3],
+) -> (S, [S; 3], [S; 3]) {
+    let (sphi, cphi) = (att[0].sin(), att[0].cos());
+    let (sth, cth) = (att[1].sin(), att[1].cos());
+    let (spsi, cpsi) = (att[2].sin(), att[2].cos());
+    let b3 = [
+        cphi * sth * cpsi + sphi * spsi,
+        cphi * sth * spsi - sphi * cpsi,
+        cphi * cth,
+    ];
+    let dot = |a: [S; 3], b: [S; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    let gamma =
+        rf.gamma_ff + (dot(b3, e_r).scale(p.kp_z) + dot(b3, e_v).scale(p.kd_z)).scale(p.mass);
+    let phi_c = rf.phi_d - (e_r[1].scale(p.kp_xy) + e_v[1].scale(p.kd_xy)) / S::cst(G);
+    let theta_c = rf.theta_d + (e_r[0].scale(p.kp_xy) + e_v[0].scale(p.kd_xy)) / S::cst(G);
+    let omega = [
+        rf.omega_ff[0] + (phi_c - att[0]).scale(p.k_att),
+        rf.omega_ff[1] + (theta_c - att[1]).scale(p.k_att),
+        rf.omega_ff[2] + (-att[2]).scale(p.k_att),
+    ];
+    (gamma, omega, b3)
+}
+
+/// Open-loop dynamics given the inputs: `(r'', [phi', theta', psi'])`.
+pub fn plant<S: Scalar>(
+    p: &Params,
+    att: [S; 3],
+    gamma: S,
+    omega: [S; 3],
+    b3: [S; 3],
+) -> ([S; 3], [S; 3]) {
+    let g_over_m = gamma / S::cst(p.mass);
+    let acc = [
+        g_over_m * b3[0],
+        g_over_m * b3[1],
+        g_over_m * b3[2] - S::cst(G),
+    ];
+    let (sphi, cphi) = (att[0].sin(), att[0].cos());
+    let (sth, cth) = (att[1].sin(), att[1].cos());
+    let tth = sth / cth;
+    let rates = [
+        omega[0] + sphi * tth * omega[1] + cphi * tth * omega[2],
+        cphi * omega[1] - sphi * omega[2],
+        (sphi * omega[1] + cphi * omega[2]) / cth,
+    ];
+    (acc, rates)
+}
+
+/// The closed-loop vector field at absolute state `x` with reference `rf`.
+pub fn closed_loop<S: Scalar>(p: &Params, rf: &RefPoint<S>, x: &[S; 9]) -> [S; 9] {
+    let e_r = [rf.pos[0] - x[0], rf.pos[1] - x[1], rf.pos[2] - x[2]];
+    let e_v = [rf.vel[0] - x[3], rf.vel[1] - x[4], rf.vel[2] - x[5]];
+    let att = [x[6], x[7], x[8]];
+    let (gamma, omega, b3) = controller(p, rf, e_r, e_v, att);
+    let (acc, rates) = plant(p, att, gamma, omega, b3);
+    [
+        x[3], x[4], x[5], acc[0], acc[1], acc[2], rates[0], rates[1], rates[2],
+    ]
+}
+
+/// The same vector field in deviation coordinates `e = x - x_ref(t)`, where
+/// `x_ref = (r_d, r_d', phi_d, theta_d, 0)`: returns `e'`. Zero at `e = 0`
+/// (exactly, in real arithmetic). The reach engine's only entry point.
+pub fn deviation_field<S: Scalar>(p: &Params, rf: &RefPoint<S>, e: &[S; 9]) -> [S; 9] {
+    let e_r = [-e[0], -e[1], -e[2]];
+    let e_v = [-e[3], -e[4], -e[5]];
+    let att = [rf.phi_d + e[6], rf.theta_d + e[7], e[8]];
+    let (gamma, omega, b3) = controller(p, rf, e_r, e_v, att);
+    let (acc, rates) = plant(p, att, gamma, omega, b3);
+    [
+        e[3],
+        e[4],
+        e[5],
+        acc[0] - rf.acc[0],
+        acc[1] - rf.acc[1],
+        acc[2] - rf.acc[2],
+        rates[0] - rf.dphi_d,
+        rates[1] - rf.dtheta_d,
+        rates[2],
+    ]
+}
+
+/// The reference state `x_ref(t)` (f64).
+pub fn reference_state(rf: &RefPoint<f64>) -> [f64; 9] {
+    [
+        rf.pos[0], rf.pos[1], rf.pos[2], rf.vel[0], rf.vel[1], rf.vel[2], rf.phi_d, rf.theta_d, 0.0,
+    ]
+}
+
+/// The closed-loop vector field in f64 at time `t` (simulation).
+pub fn rhs(p: &Params, leg: &Leg, t: f64, x: &[f64; 9]) -> [f64; 9] {
+    let rf = reference(p, leg, t);
+    closed_loop(p, &rf, x)
+}
+
+/// Commanded `(gamma, omega)` at time `t` and state `x` (f64).
+pub fn inputs(p: &Params, leg: &Leg, t: f64, x: &[f64; 9]) -> (f64, [f64; 3]) {
+    let rf = reference(p, leg, t);
+    let e_r = [rf.pos[0] - x[0], rf.pos[1] - x[1], rf.pos[2] - x[2]];
+    let e_v = [rf.vel[0] - x[3], rf.vel[1] - x[4], rf.vel[2] - x[5]];
+    let (gamma, omega, _) = controller(p, &rf, e_r, e_v, [x[6], x[7], x[8]]);
+    (gamma, omega)
+}
+
+/// Classical RK4 over `[t0, t1]` with `n` steps (f64). Used by `verify`,
+/// the learner's plant and the Sim baseline; the soundness tests use their
+/// own independent integrator.
+pub fn simulate(
+    p: &Params,
+    leg: &Leg,
+    x0: [f64; 9],
+    t0: f64,
+    t1: f64,
+    n: usize,
+    mut obs: impl FnMut(f64, &[f64; 9]),
+) -> [f64; 9] {
+    let h = (t1 - t0) / n as f64;
+    let mut x = x0;
+    obs(t0, &x);
+    for k in 0..n {
+        let t = t0 + k as f64 * h;
+        let k1 = rhs(p, leg, t, &x);
+        let k2 = rhs(p, leg, t + 0.5 * h, &add(&x, &k1, 0.5 * h));
+        let k3 = rhs(p, leg, t + 0.5 * h, &add(&x, &k2, 0.5 * h));
+        let k4 = rhs(p, leg, t + h, &add(&x, &k3, h));
+        for i in 0..9 {
+            x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        }
+        obs(t0 + (k + 1) as f64 * h, &x);
+    }
+    x
+}
+
+fn add(x: &[f64; 9], k: &[f64; 9], h: f64) -> [f64; 9] {
+    let mut y = *x;
+    for i in 0..9 {
+        y[i] += h * k[i];
+    }
+    y
+}

@@ -1,0 +1,502 @@
+//! Sound goal-to-goal reachtubes of the closed loop.
+//!
+//! # Method
+//!
+//! The centre of `Grd(origin)` lies on the reference and the feed-forward
+//! tracks it exactly (see `model`), so the nominal solution is known in
+//! closed form and we integrate the deviation `e = x - x_ref(t)`, with
+//! `e' = F(t, e)` and `F(t, 0) = 0`. Let `phi_h` be the flow of `F` over one
+//! step `[t_k, t_k + h]`; then `phi_h(0) = 0` and, by the mean-value theorem
+//! in integral form,
+//!
+//! ```text
+//! phi_h(e) = M(e) e,   M(e) = ∫_0^1 Dphi_h(s e) ds  ∈  [M]
+//! ```
+//!
+//! for any convex interval matrix `[M]` enclosing `Dphi_h` over the box hull
+//! `B` of the current set (which contains 0). This is the first-order
+//! ("C¹") Lohner method (R. Lohner, *Enclosing the solutions of ordinary
+//! initial and boundary value problems*, 1987; as in CAPD and VNODE-LP), with
+//! the wrapping effect controlled by carrying the set as a zonotope
+//! (A. Girard, *Reachability of uncertain linear systems using zonotopes*,
+//! HSCC 2005) instead of Lohner's QR frame:
+//!
+//! ```text
+//! e_{k+1} ∈ [M] Z_k ⊆ mid(M) Z_k ⊕ box(rad(M) |Z_k|)
+//! ```
+//!
+//! Each step:
+//!
+//! 1. **A-priori enclosure** (Picard–Lindelöf): a box `S` with
+//!    `B + [0, h] F([t_k, t_k+h], S) ⊆ S` contains every solution from `B`
+//!    over the whole step (e.g. Nedialkov, Jackson & Corliss, *Validated
+//!    solutions of initial value problems for ODEs*, Appl. Math. Comput.
+//!    1999, §3).
+//! 2. **Jacobian enclosure**: `[J] ⊇ D_e F([t_k, t_k+h], S)` by forward-mode
+//!    automatic differentiation in interval arithmetic (`scalar::Dual<Iv>`).
+//! 3. **Variational equation**: `Y' = J(s) Y`, `Y(0) = I` with every
+//!    `J(s) ∈ [J]`. Iterating the integral equation four times (the Dyson /
+//!    Picard series) gives, exactly,
+//!    `Y(h) ∈ I + h[J] + h²/2 [J]² + h³/6 [J]³ + h⁴/24 [J]⁴ [Y]`,
+//!    where `[Y] = I ± (exp(h|J|) - I)` bounds `Y` on the step
+//!    (Grönwall / comparison with the positive system `|J|`). The sum is
+//!    evaluated term by term (not in Horner form, which interval
+//!    sub-distributivity would make unsound).
+//! 4. **Update**: `Z_{k+1} = mid(M) Z_k` plus one new axis-aligned generator
+//!    block `rad(M) |Z_k|`, and Girard's order reduction keeps the generator
+//!    count bounded (the smallest generators are boxed — an enclosure).
+//!
+//! All matrix arithmetic is midpoint–radius with rigorous floating-point
+//! error terms (S. M. Rump, *Fast and parallel interval arithmetic*, BIT
+//! 39(3), 1999): for a floating-point product, `|fl(AB) - AB| ≤ γ_n |A||B|`
+//! with `γ_n = n u / (1 - n u)` (Higham, *Accuracy and Stability of
+//! Numerical Algorithms*, Thm 3.5); we use the generous `ERR = 1e-14 ≥ γ_11`
+//! and add `TINY` for underflow. Radii are computed in round-to-nearest and
+//! then inflated by `1 + ERR`, which covers their own rounding.
+//!
+//! The tube over a step is `x_ref([t_k, t_k+h]) + S`; at the step's end it is
+//! `x_ref(t_{k+1}) + box(Z_{k+1})`. The flight ends at the first step end
+//! `t* ≥ T(d)` at which `box(Z)` fits in the guard half-widths (`x_ref` is
+//! exactly the goal's centre state from `T(d)` on). The step grid is chosen
+//! so that `T(d)` is a step end.
+
+use crate::flight::{Status, TubeStep, Unverified};
+use crate::interval::Iv;
+use crate::model::{self, Leg, Params, RefPoint};
+use crate::scalar::Dual;
+use nalgebra::SMatrix;
+
+type M9 = SMatrix<f64, 9, 9>;
+
+/// Relative bound on floating-point error of dot products of length ≤ 11.
+const ERR: f64 = 1e-14;
+/// Absolute term covering underflow.
+const TINY: f64 = 1e-300;
+
+/// Tuning of the reach engine. Soundness does not depend on these values.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ReachConfig {
+    /// Nominal integration step (s).
+    pub step: f64,
+    /// Maximum number of zonotope generators (multiple of 9 recommended).
+    pub max_generators: usize,
+}
+
+impl Default for ReachConfig {
+    fn default() -> Self {
+        ReachConfig {
+            step: 0.02,
+            max_generators: 45,
+        }
+    }
+}
+
+/// What a flight's tube computation needs: the model and the two boxes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FlightProblem {
+    pub params: Params,
+    /// Reference leg, in coordinates relative to the start cell's centre
+    /// (x, y) and absolute altitude (z).
+    pub leg: Leg,
+    /// Half-widths of `Grd` in state order
+    /// `[xy, xy, z, v, v, v, att, att, psi]`.
+    pub guard: [f64; 9],
+    /// Allowed altitude band.
+    pub z_band: (f64, f64),
+    /// Seconds allowed after `T(d)` to settle into `Grd(d)`.
+    pub settle_max: f64,
+}
+
+/// The raw tube of one flight.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Tube {
+    pub status: Status,
+    /// `t*` if verified; otherwise where the computation stopped.
+    pub t_end: f64,
+    /// Enclosure of the state over each step (absolute, see `flight`).
+    pub steps: Vec<TubeStep>,
+    /// Largest x and y half-widths of the deviation box at step ends.
+    pub max_half_width_xy: f64,
+}
+
+/// Midpoint–radius interval matrix.
+#[derive(Clone, Copy, Debug)]
+struct MR {
+    mid: M9,
+    rad: M9,
+}
+
+impl MR {
+    fn identity() -> MR {
+        MR {
+            mid: M9::identity(),
+            rad: M9::zeros(),
+        }
+    }
+    fn from_iv(a: &[[Iv; 9]; 9]) -> MR {
+        let mut mid = M9::zeros();
+        let mut rad = M9::zeros();
+        for i in 0..9 {
+            for j in 0..9 {
+                mid[(i, j)] = a[i][j].mid();
+                rad[(i, j)] = a[i][j].rad();
+            }
+        }
+        MR { mid, rad }
+    }
+    fn is_finite(&self) -> bool {
+        self.mid
+            .iter()
+            .chain(self.rad.iter())
+            .all(|x| x.is_finite())
+    }
+    /// Enclosure of `{A B : A ∈ self, B ∈ o}`.
+    ///
+    /// The rounding error of `fl(mid A · mid B)` is bounded by
+    /// `γ |mid A| |mid B| ≤ ERR · rowsum(|mid A|)_i · max|mid B|`, which
+    /// costs O(n²) instead of a fourth matrix product.
+    fn mul(&self, o: &MR) -> MR {
+        let mid = self.mid * o.mid;
+        let am = self.mid.abs();
+        let bm = o.mid.abs();
+        let bmax = bm.max();
+        let mut rad = self.rad * (bm + o.rad);
+        if o.rad.iter().any(|&x| x != 0.0) {
+            rad += am * o.rad;
+        }
+        for i in 0..9 {
+            let rs: f64 = am.row(i).sum();
+            let e = ERR * rs * bmax;
+            for j in 0..9 {
+                rad[(i, j)] += e;
+            }
+        }
+        MR {
+            mid,
+            rad: inflate(rad),
+        }
+    }
+    /// Enclosure of `{A + c B}` for a double `c >= 0`.
+    fn add_scaled(&self, c: f64, o: &MR) -> MR {
+        let scaled = o.mid * c;
+        let mid = self.mid + scaled;
+        let rad = self.rad + o.rad * c + (self.mid.abs() + scaled.abs()) * ERR;
+        MR {
+            mid,
+            rad: inflate(rad),
+        }
+    }
+}
+
+fn inflate(m: M9) -> M9 {
+    m.map(|x| x * (1.0 + ERR) + TINY)
+}
+
+/// Enclosure of the reference and feed-forward over a time interval.
+pub fn reference_over(p: &Params, leg: &Leg, t: Iv) -> RefPoint<Iv> {
+    let big_t = leg.duration;
+    let ulo = (t.lo / big_t).next_down().clamp(0.0, 1.0);
+    let uhi = (t.hi / big_t).next_up().clamp(0.0, 1.0);
+    let u = Iv::new(ulo, uhi);
+    let s = septic_over(u);
+    let tt = Iv::point(big_t);
+    let mut pos = [Iv::point(0.0); 3];
+    let mut vel = pos;
+    let mut acc = pos;
+    let mut jerk = pos;
+    for i in 0..3 {
+        let dl = Iv::point(leg.r1[i]) - Iv::point(leg.r0[i]);
+        pos[i] = Iv::point(leg.r0[i]) + dl * s[0];
+        vel[i] = dl * s[1] / tt;
+        acc[i] = dl * s[2] / (tt * tt);
+        jerk[i] = dl * s[3] / (tt * tt * tt);
+    }
+    model::feed_forward(p, pos, vel, acc, jerk)
+}
+
+/// `sigma^(k)(u)` for k = 0..3 over an interval `u ⊆ [0, 1]`, as the
+/// intersection of the natural (Horner) extension and the mean-value form.
+fn septic_over(u: Iv) -> [Iv; 4] {
+    let natural = model::septic(u);
+    if u.lo == u.hi {
+        return natural;
+    }
+    let m = Iv::point(u.mid());
+    let at_m = model::septic(m);
+    let d_over = {
+        let n = model::septic(u);
+        // Derivatives of sigma^(k) are sigma^(k+1); the 4th derivative:
+        let c = Iv::point;
+        let s4 = c(840.0) + u * (c(-10080.0) + u * (c(25200.0) + u * c(-16800.0)));
+        [n[1], n[2], n[3], s4]
+    };
+    let du = u - m;
+    let mut out = natural;
+    for k in 0..4 {
+        let mv = at_m[k] + d_over[k] * du;
+        let lo = natural[k].lo.max(mv.lo);
+        let hi = natural[k].hi.min(mv.hi);
+        out[k] = if lo <= hi {
+            Iv::new(lo, hi)
+        } else {
+            natural[k]
+        };
+    }
+    out
+}
+
+/// Interval evaluation of `F` over a deviation box.
+fn field_iv(p: &Params, rf: &RefPoint<Iv>, e: &[Iv; 9]) -> [Iv; 9] {
+    model::deviation_field(p, rf, e)
+}
+
+/// Jacobian enclosure `D_e F` over the deviation box `e`.
+fn jacobian_iv(p: &Params, rf: &RefPoint<Iv>, e: &[Iv; 9]) -> [[Iv; 9]; 9] {
+    let rd = rf.map(Dual::konst);
+    let ed: [Dual<Iv>; 9] = core::array::from_fn(|i| Dual::var(e[i], i));
+    let out = model::deviation_field(p, &rd, &ed);
+    core::array::from_fn(|i| out[i].d)
+}
+
+/// Box `[-b, b]` with `b = Σ_j |g_j|` (rounded up): the hull of a
+/// zero-centred zonotope.
+fn zono_hull(gens: &[[f64; 9]]) -> [f64; 9] {
+    let mut b = [0.0f64; 9];
+    for g in gens {
+        for i in 0..9 {
+            b[i] += g[i].abs();
+        }
+    }
+    let n = gens.len() as f64;
+    b.map(|x| x * (1.0 + ERR * (1.0 + n)) + TINY)
+}
+
+/// Girard's reduction: box the generators with the smallest
+/// `‖g‖₁ - ‖g‖∞` until at most `max` remain.
+fn reduce(gens: &mut Vec<[f64; 9]>, max: usize) {
+    if gens.len() <= max {
+        return;
+    }
+    let keep = max.saturating_sub(9);
+    let mut idx: Vec<usize> = (0..gens.len()).collect();
+    let score = |g: &[f64; 9]| {
+        let l1: f64 = g.iter().map(|x| x.abs()).sum();
+        let li = g.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+        l1 - li
+    };
+    // Deterministic total order: score, then original index.
+    idx.sort_by(|&a, &b| {
+        score(&gens[b])
+            .partial_cmp(&score(&gens[a]))
+            .unwrap_or(core::cmp::Ordering::Equal)
+            .then(a.cmp(&b))
+    });
+    let kept: Vec<[f64; 9]> = idx[..keep].iter().map(|&i| gens[i]).collect();
+    let boxed = zono_hull(&idx[keep..].iter().map(|&i| gens[i]).collect::<Vec<_>>());
+    *gens = kept;
+    for i in 0..9 {
+        if boxed[i] > 0.0 {
+            let mut g = [0.0; 9];
+            g[i] = boxed[i];
+            gens.push(g);
+        }
+    }
+}
+
+/// `[M] ⊇ Dphi_h` over the box, given `[J]`.
+fn flow_jacobian(j: &MR, h: f64) -> Option<MR> {
+    // [Y] = I ± (exp(h|J|) - I), entrywise, from the comparison system.
+    let n_abs = (j.mid.abs() + j.rad) * h;
+    let norm = n_abs.row_iter().map(|r| r.sum()).fold(0.0f64, f64::max);
+    if !(norm < 0.5) {
+        return None;
+    }
+    // Every entry of exp(h|J|) - I is at most its row sum, which is at most
+    // exp(‖h|J|‖∞) - 1.
+    let c = (norm.exp() - 1.0) * (1.0 + 1e-12) + TINY;
+    let y = MR {
+        mid: M9::identity(),
+        rad: M9::from_element(c),
+    };
+    let p1 = *j;
+    let p2 = j.mul(&p1);
+    let p3 = j.mul(&p2);
+    let p4 = j.mul(&p3).mul(&y);
+    let m = MR::identity()
+        .add_scaled(h, &p1)
+        .add_scaled(h * h / 2.0, &p2)
+        .add_scaled(h * h * h / 6.0, &p3)
+        .add_scaled(h * h * h * h / 24.0, &p4);
+    m.is_finite().then_some(m)
+}
+
+/// A-priori enclosure `S ⊇ B + [0,h] F(S)`; `None` if not found.
+fn a_priori(p: &Params, rf: &RefPoint<Iv>, b: &[f64; 9], h: f64) -> Option<[Iv; 9]> {
+    let bx: [Iv; 9] = b.map(Iv::sym);
+    let hh = Iv::new(0.0, h);
+    let step = |s: &[Iv; 9]| -> [Iv; 9] {
+        let f = field_iv(p, rf, s);
+        core::array::from_fn(|i| bx[i] + hh * f[i])
+    };
+    let mut guess = step(&bx);
+    for _ in 0..8 {
+        // Inflate the guess, then verify the Picard inclusion.
+        let infl: [Iv; 9] = core::array::from_fn(|i| {
+            let w = guess[i].width() * 0.1 + 1e-12 + b[i] * 1e-6;
+            Iv::new((guess[i].lo - w).next_down(), (guess[i].hi + w).next_up())
+        });
+        let next = step(&infl);
+        if next
+            .iter()
+            .zip(infl.iter())
+            .all(|(n, g)| n.is_finite() && n.subset_of(*g))
+        {
+            return Some(next);
+        }
+        guess = next;
+    }
+    None
+}
+
+enum StepFail {
+    /// No a-priori enclosure or no convergent flow Jacobian: retry smaller.
+    Retry,
+    /// Non-finite enclosure: give up.
+    Diverged,
+}
+
+/// One validated step from `t0` to `t1`: the step's tube box and the new
+/// generators.
+fn try_step(
+    prob: &FlightProblem,
+    gens: &[[f64; 9]],
+    t0: f64,
+    t1: f64,
+) -> Result<(TubeStep, Vec<[f64; 9]>), StepFail> {
+    let p = &prob.params;
+    let h = t1 - t0;
+    let rf = reference_over(p, &prob.leg, Iv::new(t0, t1));
+    let b = zono_hull(gens);
+    let s = a_priori(p, &rf, &b, h).ok_or(StepFail::Retry)?;
+    let jac = MR::from_iv(&jacobian_iv(p, &rf, &s));
+    if !jac.is_finite() {
+        return Err(StepFail::Diverged);
+    }
+    let m = flow_jacobian(&jac, h).ok_or(StepFail::Retry)?;
+    // Tube over the step: reference over the step plus S.
+    let xr = [
+        rf.pos[0],
+        rf.pos[1],
+        rf.pos[2],
+        rf.vel[0],
+        rf.vel[1],
+        rf.vel[2],
+        rf.phi_d,
+        rf.theta_d,
+        Iv::point(0.0),
+    ];
+    let mut lo = [0.0; 9];
+    let mut hi = [0.0; 9];
+    for i in 0..9 {
+        let x = xr[i] + s[i];
+        lo[i] = x.lo;
+        hi[i] = x.hi;
+    }
+    if !lo.iter().chain(hi.iter()).all(|v| v.is_finite()) {
+        return Err(StepFail::Diverged);
+    }
+    // Zonotope update: mid(M) Z plus the box rad(M)|Z| (+ rounding).
+    let mut new_gens = Vec::with_capacity(gens.len() + 9);
+    for g in gens {
+        let w = m.mid * nalgebra::SVector::<f64, 9>::from_column_slice(g);
+        new_gens.push(core::array::from_fn(|i| w[i]));
+    }
+    let bv = nalgebra::SVector::<f64, 9>::from_column_slice(&b);
+    let err = m.rad * bv + (m.mid.abs() * bv) * ERR;
+    for i in 0..9 {
+        let r = err[i] * (1.0 + ERR) + TINY;
+        let mut g = [0.0; 9];
+        g[i] = r;
+        new_gens.push(g);
+    }
+    Ok((TubeStep { t0, t1, lo, hi }, new_gens))
+}
+
+/// Computes the sound tube of one flight.
+pub fn tube(prob: &FlightProblem, cfg: &ReachConfig) -> Tube {
+    let big_t = prob.leg.duration;
+    let t_limit = big_t + prob.settle_max;
+    let mut gens: Vec<[f64; 9]> = (0..9)
+        .map(|i| {
+            let mut g = [0.0; 9];
+            g[i] = prob.guard[i];
+            g
+        })
+        .collect();
+    let n_before = (big_t / cfg.step).ceil().max(1.0) as u64;
+    let h_before = big_t / n_before as f64;
+    let mut steps = Vec::new();
+    let mut max_hw = prob.guard[0].max(prob.guard[1]);
+    let done = |status, t_end, steps, max_hw| Tube {
+        status,
+        t_end,
+        steps,
+        max_half_width_xy: max_hw,
+    };
+    let mut t = 0.0f64;
+    let mut k: u64 = 0;
+    loop {
+        // Step grid: n_before equal steps up to T exactly, then cfg.step.
+        let t1 = if k + 1 < n_before {
+            (k + 1) as f64 * h_before
+        } else if k + 1 == n_before {
+            big_t
+        } else {
+            big_t + (k + 1 - n_before) as f64 * cfg.step
+        };
+        // Sub-steps from t to t1, halving on failure.
+        let mut h = t1 - t;
+        let mut fails = 0;
+        while t < t1 {
+            let t_next = if t + h >= t1 { t1 } else { t + h };
+            match try_step(prob, &gens, t, t_next) {
+                Ok((st, g)) => {
+                    let z_ok = st.lo[2] >= prob.z_band.0 && st.hi[2] <= prob.z_band.1;
+                    steps.push(st);
+                    if !z_ok {
+                        return done(
+                            Status::Unverified(Unverified::Altitude),
+                            t_next,
+                            steps,
+                            max_hw,
+                        );
+                    }
+                    gens = g;
+                    reduce(&mut gens, cfg.max_generators);
+                    t = t_next;
+                    h *= 2.0;
+                }
+                Err(StepFail::Retry) if fails < 12 => {
+                    fails += 1;
+                    h *= 0.5;
+                }
+                Err(_) => return done(Status::Unverified(Unverified::Diverged), t, steps, max_hw),
+            }
+        }
+        k += 1;
+        let bz = zono_hull(&gens);
+        if !bz.iter().all(|x| x.is_finite()) {
+            return done(Status::Unverified(Unverified::Diverged), t, steps, max_hw);
+        }
+        max_hw = max_hw.max(bz[0]).max(bz[1]);
+        if t >= big_t {
+            // x_ref(t) is exactly the goal's centre state: compare half-widths.
+            if bz.iter().zip(prob.guard.iter()).all(|(b, g)| b <= g) {
+                return done(Status::Verified, t, steps, max_hw);
+            }
+            if t >= t_limit {
+                return done(Status::Unverified(Unverified::NotSettled), t, steps, max_hw);
+            }
+        }
+    }
+}

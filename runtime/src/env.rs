@@ -1,0 +1,556 @@
+//! The fire-fighting environment of `ENVIRONMENT.md`, pinned to exact integer
+//! semantics: cell states, the environment model (kernel, divisor, period,
+//! unsafe states), the transition `En` and the agent–environment update `AE`.
+//!
+//! Why it is built this way: the shield propagates the grid inside every
+//! query, so `En` must be cheap, allocation-free and bit-exact with every
+//! other implementation (learner, solver, outside checkers). Grids are plain
+//! row-major `&[u8]` slices of cell codes so that callers own their memory and
+//! nothing here allocates; the model borrows its kernel for the same reason.
+//! `EnvModel` can only be built through a validating constructor, so a query
+//! never sees an invalid model. `En` is computed sparsely: every cell that is
+//! not burning and has no burning cell within the kernel's reach becomes (or
+//! stays) UNLIT, so only the neighbourhoods of fires are evaluated — a grid
+//! with few fires costs a couple of linear byte passes.
+
+use core::fmt;
+
+/// Code of FIRE at intensity 1 (intensities 1..=4 have codes 1..=4).
+pub const FIRE1: u8 = 1;
+/// Code of FIRE at intensity 4.
+pub const FIRE4: u8 = 4;
+/// Code of UNLIT.
+pub const UNLIT: u8 = 5;
+/// Code of EXTINGUISHED.
+pub const EXTINGUISHED: u8 = 6;
+/// Code of OBSTACLE.
+pub const OBSTACLE: u8 = 7;
+/// Code of WATER.
+pub const WATER: u8 = 8;
+
+/// The unsafe-mask bit of OBSTACLE; every valid mask has it set.
+pub const UNSAFE_OBSTACLE: u16 = 1 << OBSTACLE;
+/// The bits an unsafe mask may have (codes 1..=8).
+pub const UNSAFE_VALID_BITS: u16 = 0b1_1111_1110;
+/// Largest kernel side accepted by [`EnvModel::new`]. Grids of the table
+/// format have at most 256 rows and columns, so a kernel wider than 511
+/// reaches no further; 1023 leaves room for larger grids in `en` while keeping
+/// the influence sum far from overflowing `u64`.
+pub const MAX_KERNEL_SIDE: u32 = 1023;
+
+/// One cell's state, with the thesis's numbering (`#[repr(u8)]`: the code is
+/// the discriminant).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[repr(u8)]
+pub enum CellState {
+    Fire1 = 1,
+    Fire2 = 2,
+    Fire3 = 3,
+    Fire4 = 4,
+    Unlit = 5,
+    Extinguished = 6,
+    Obstacle = 7,
+    Water = 8,
+}
+
+impl CellState {
+    /// All states in code order.
+    pub const ALL: [CellState; 8] = [
+        CellState::Fire1,
+        CellState::Fire2,
+        CellState::Fire3,
+        CellState::Fire4,
+        CellState::Unlit,
+        CellState::Extinguished,
+        CellState::Obstacle,
+        CellState::Water,
+    ];
+
+    /// The state with this code, if the code is valid (1..=8).
+    pub const fn from_code(code: u8) -> Option<CellState> {
+        Some(match code {
+            1 => CellState::Fire1,
+            2 => CellState::Fire2,
+            3 => CellState::Fire3,
+            4 => CellState::Fire4,
+            5 => CellState::Unlit,
+            6 => CellState::Extinguished,
+            7 => CellState::Obstacle,
+            8 => CellState::Water,
+            _ => return None,
+        })
+    }
+
+    /// The code (1..=8).
+    pub const fn code(self) -> u8 {
+        self as u8
+    }
+
+    /// FIRE at intensity `k` (1..=4).
+    pub const fn fire(k: u8) -> Option<CellState> {
+        if k >= 1 && k <= 4 {
+            CellState::from_code(k)
+        } else {
+            None
+        }
+    }
+
+    /// Whether this is a FIRE state.
+    pub const fn is_fire(self) -> bool {
+        (self as u8) <= FIRE4
+    }
+
+    /// The fire intensity (1..=4), or 0 if the cell is not burning.
+    pub const fn intensity(self) -> u8 {
+        if self.is_fire() {
+            self as u8
+        } else {
+            0
+        }
+    }
+
+    /// The map-file token: `1`..`4`, `.`, `x`, `#`, `W`.
+    pub const fn token(self) -> char {
+        match self {
+            CellState::Fire1 => '1',
+            CellState::Fire2 => '2',
+            CellState::Fire3 => '3',
+            CellState::Fire4 => '4',
+            CellState::Unlit => '.',
+            CellState::Extinguished => 'x',
+            CellState::Obstacle => '#',
+            CellState::Water => 'W',
+        }
+    }
+
+    /// Parses a map-file token.
+    pub const fn from_token(token: char) -> Option<CellState> {
+        Some(match token {
+            '1' => CellState::Fire1,
+            '2' => CellState::Fire2,
+            '3' => CellState::Fire3,
+            '4' => CellState::Fire4,
+            '.' => CellState::Unlit,
+            'x' => CellState::Extinguished,
+            '#' => CellState::Obstacle,
+            'W' => CellState::Water,
+            _ => return None,
+        })
+    }
+
+    /// The name used in a scenario's `unsafe` list (`SCENARIOS.md`):
+    /// `fire1`..`fire4`, `unlit`, `extinguished`, `obstacle`, `water`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            CellState::Fire1 => "fire1",
+            CellState::Fire2 => "fire2",
+            CellState::Fire3 => "fire3",
+            CellState::Fire4 => "fire4",
+            CellState::Unlit => "unlit",
+            CellState::Extinguished => "extinguished",
+            CellState::Obstacle => "obstacle",
+            CellState::Water => "water",
+        }
+    }
+
+    /// Parses a name of the scenario's `unsafe` list.
+    pub fn from_name(name: &str) -> Option<CellState> {
+        CellState::ALL.into_iter().find(|s| s.name() == name)
+    }
+
+    /// This state's bit in an unsafe mask.
+    pub const fn unsafe_bit(self) -> u16 {
+        1 << (self as u8)
+    }
+}
+
+impl fmt::Display for CellState {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.token())
+    }
+}
+
+/// The water tank.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Tank {
+    Empty,
+    Full,
+}
+
+/// Why an environment input was refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EnvError {
+    /// The kernel side is even, zero or above [`MAX_KERNEL_SIDE`].
+    KernelSide(u32),
+    /// `kernel.len()` is not `side * side`.
+    KernelLen { expected: usize, got: usize },
+    /// The divisor is zero.
+    ZeroDivisor,
+    /// The period is not finite and positive.
+    Period,
+    /// The unsafe mask lacks the obstacle bit or has bits outside codes 1..=8.
+    UnsafeMask(u16),
+    /// A grid dimension is zero or `rows * cols` overflows.
+    GridDims { rows: u32, cols: u32 },
+    /// A grid slice has the wrong length.
+    GridLen { expected: usize, got: usize },
+    /// A grid holds an invalid cell code.
+    BadCode { index: usize, code: u8 },
+    /// A cell lies outside the grid.
+    CellOutside { row: u32, col: u32 },
+    /// A map row has a bad token or the wrong number of tokens.
+    BadMapRow,
+}
+
+impl fmt::Display for EnvError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            EnvError::KernelSide(s) => write!(
+                f,
+                "kernel side {s} must be odd and in 1..={MAX_KERNEL_SIDE}"
+            ),
+            EnvError::KernelLen { expected, got } => {
+                write!(f, "kernel has {got} entries, expected {expected}")
+            }
+            EnvError::ZeroDivisor => write!(f, "divisor must be positive"),
+            EnvError::Period => write!(f, "period must be finite and positive"),
+            EnvError::UnsafeMask(m) => write!(
+                f,
+                "unsafe mask {m:#06x} must include obstacle and only codes 1..=8"
+            ),
+            EnvError::GridDims { rows, cols } => write!(f, "bad grid dimensions {rows}x{cols}"),
+            EnvError::GridLen { expected, got } => {
+                write!(f, "grid has {got} cells, expected {expected}")
+            }
+            EnvError::BadCode { index, code } => {
+                write!(f, "cell {index} has invalid code {code}")
+            }
+            EnvError::CellOutside { row, col } => {
+                write!(f, "cell ({row}, {col}) is outside the grid")
+            }
+            EnvError::BadMapRow => write!(f, "bad map row"),
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for EnvError {}
+
+/// The scenario's environment model: influence kernel, divisor, transition
+/// period and the unsafe cell states. Only constructible valid.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EnvModel<'a> {
+    kernel: &'a [u32],
+    side: u32,
+    divisor: u32,
+    period: f64,
+    unsafe_mask: u16,
+}
+
+impl<'a> EnvModel<'a> {
+    /// `kernel` is `side * side` non-negative weights, row-major; `side` is
+    /// odd; `divisor > 0`; `period` finite and `> 0` seconds; bit `k` of
+    /// `unsafe_mask` set means code `k` is unsafe, and the obstacle bit must be
+    /// set.
+    pub fn new(
+        kernel: &'a [u32],
+        side: u32,
+        divisor: u32,
+        period: f64,
+        unsafe_mask: u16,
+    ) -> Result<EnvModel<'a>, EnvError> {
+        if side % 2 == 0 || side > MAX_KERNEL_SIDE {
+            return Err(EnvError::KernelSide(side));
+        }
+        let expected = (side as usize) * (side as usize);
+        if kernel.len() != expected {
+            return Err(EnvError::KernelLen {
+                expected,
+                got: kernel.len(),
+            });
+        }
+        if divisor == 0 {
+            return Err(EnvError::ZeroDivisor);
+        }
+        if !(period.is_finite() && period > 0.0) {
+            return Err(EnvError::Period);
+        }
+        if unsafe_mask & UNSAFE_OBSTACLE == 0 || unsafe_mask & !UNSAFE_VALID_BITS != 0 {
+            return Err(EnvError::UnsafeMask(unsafe_mask));
+        }
+        Ok(EnvModel {
+            kernel,
+            side,
+            divisor,
+            period,
+            unsafe_mask,
+        })
+    }
+
+    pub fn kernel(&self) -> &'a [u32] {
+        self.kernel
+    }
+    pub fn side(&self) -> u32 {
+        self.side
+    }
+    pub fn divisor(&self) -> u32 {
+        self.divisor
+    }
+    pub fn period(&self) -> f64 {
+        self.period
+    }
+    pub fn unsafe_mask(&self) -> u16 {
+        self.unsafe_mask
+    }
+
+    /// Whether a cell with this code is unsafe to overfly. Invalid codes
+    /// (which a validated grid never holds) are reported unsafe.
+    #[inline]
+    pub fn is_unsafe_code(&self, code: u8) -> bool {
+        if code == 0 || code > WATER {
+            return true;
+        }
+        (self.unsafe_mask >> code) & 1 != 0
+    }
+
+    /// Whether a cell in this state is unsafe to overfly.
+    #[inline]
+    pub fn is_unsafe(&self, state: CellState) -> bool {
+        self.is_unsafe_code(state.code())
+    }
+}
+
+/// `rows * cols`, refusing zero dimensions and overflow.
+pub(crate) fn grid_len(rows: u32, cols: u32) -> Result<usize, EnvError> {
+    if rows == 0 || cols == 0 {
+        return Err(EnvError::GridDims { rows, cols });
+    }
+    (rows as usize)
+        .checked_mul(cols as usize)
+        .ok_or(EnvError::GridDims { rows, cols })
+}
+
+/// Checks that every byte is a valid cell code; returns the first bad one.
+#[inline]
+pub fn validate_grid(grid: &[u8]) -> Result<(), EnvError> {
+    // Branch-free fold first (vectorises), exact position only on failure.
+    let bad = grid
+        .iter()
+        .fold(0u8, |acc, &b| acc | (b.wrapping_sub(1) & 0xF8));
+    if bad == 0 {
+        return Ok(());
+    }
+    match grid.iter().position(|&b| b.wrapping_sub(1) >= 8) {
+        Some(index) => Err(EnvError::BadCode {
+            index,
+            code: grid[index],
+        }),
+        None => Ok(()),
+    }
+}
+
+/// One environment transition `dst = En(src)` on a `rows x cols` grid
+/// (`ENVIRONMENT.md`): lengths and codes are checked, then the update is
+/// applied simultaneously (every value is computed from `src`).
+pub fn en(
+    model: &EnvModel<'_>,
+    rows: u32,
+    cols: u32,
+    src: &[u8],
+    dst: &mut [u8],
+) -> Result<(), EnvError> {
+    let n = grid_len(rows, cols)?;
+    if src.len() != n {
+        return Err(EnvError::GridLen {
+            expected: n,
+            got: src.len(),
+        });
+    }
+    if dst.len() != n {
+        return Err(EnvError::GridLen {
+            expected: n,
+            got: dst.len(),
+        });
+    }
+    validate_grid(src)?;
+    en_raw(model, rows as usize, cols as usize, src, dst);
+    Ok(())
+}
+
+/// `En` on inputs already checked: `src.len() == dst.len() == rows * cols`,
+/// codes valid. Returns whether `src` holds any fire; when it holds none,
+/// `dst == src` (a fixed point). Never panics for any input of matching
+/// lengths.
+pub(crate) fn en_raw(
+    model: &EnvModel<'_>,
+    rows: usize,
+    cols: usize,
+    src: &[u8],
+    dst: &mut [u8],
+) -> bool {
+    // Pass A: every FIRE/UNLIT cell becomes UNLIT, 6..=8 stay (codes are
+    // ordered so that this is `max(code, UNLIT)`).
+    for (d, &s) in dst.iter_mut().zip(src) {
+        *d = s.max(UNLIT);
+    }
+    let side = model.side as usize;
+    let k = side / 2;
+    let kernel = model.kernel;
+    let divisor = model.divisor as u64;
+    let mut any_fire = false;
+    // Pass B: only cells a fire can reach may end up burning. For each fire,
+    // visit the cells its non-zero kernel weights reach and evaluate them.
+    // A cell evaluated to UNLIT may be evaluated again by another fire, which
+    // gives the same value.
+    for r in 0..rows {
+        for c in 0..cols {
+            let s = src[r * cols + c];
+            if s.wrapping_sub(1) >= FIRE4 {
+                continue;
+            }
+            any_fire = true;
+            // Target (i, j) reads (r, c) through weight K[a][b] when
+            // r = i + a - k and c = j + b - k.
+            for a in 0..side {
+                let Some(i) = (r + k).checked_sub(a) else {
+                    continue;
+                };
+                if i >= rows {
+                    continue;
+                }
+                for b in 0..side {
+                    if kernel[a * side + b] == 0 {
+                        continue;
+                    }
+                    let Some(j) = (c + k).checked_sub(b) else {
+                        continue;
+                    };
+                    if j >= cols {
+                        continue;
+                    }
+                    let t = i * cols + j;
+                    if dst[t] == UNLIT {
+                        dst[t] = evaluate(kernel, side, divisor, rows, cols, src, i, j);
+                    }
+                }
+            }
+        }
+    }
+    any_fire
+}
+
+/// The new state of cell `(i, j)`, which holds FIRE or UNLIT.
+#[inline]
+#[allow(clippy::too_many_arguments)]
+fn evaluate(
+    kernel: &[u32],
+    side: usize,
+    divisor: u64,
+    rows: usize,
+    cols: usize,
+    src: &[u8],
+    i: usize,
+    j: usize,
+) -> u8 {
+    let k = side / 2;
+    // Rows a with 0 <= i + a - k < rows; likewise columns.
+    let a_lo = k.saturating_sub(i);
+    let a_hi = side.min(rows + k - i);
+    let b_lo = k.saturating_sub(j);
+    let b_hi = side.min(cols + k - j);
+    let mut v: u64 = 0;
+    for a in a_lo..a_hi {
+        let row = (i + a - k) * cols;
+        let krow = &kernel[a * side + b_lo..a * side + b_hi];
+        let srow = &src[row + j + b_lo - k..row + j + b_hi - k];
+        for (&w, &s) in krow.iter().zip(srow) {
+            let burn = if s <= FIRE4 { s } else { 0 };
+            v += w as u64 * burn as u64;
+        }
+    }
+    let n = v / divisor;
+    if n >= 1 {
+        n.min(4) as u8
+    } else {
+        UNLIT
+    }
+}
+
+/// The agent–environment update `AE` when the drone reaches `cell`:
+/// WATER fills the tank; a full tank on FIRE(k) lowers it to FIRE(k-1) (or
+/// EXTINGUISHED for k = 1) and empties the tank; anything else changes
+/// nothing. A cell outside the grid (or a grid whose length is not a
+/// multiple of `cols`, or an invalid code) is "anything else"; use
+/// [`try_ae`] to have those reported.
+pub fn ae(grid: &mut [u8], cols: u32, cell: (u32, u32), tank: Tank) -> Tank {
+    try_ae(grid, cols, cell, tank).unwrap_or(tank)
+}
+
+/// [`ae`], reporting a malformed grid or an outside cell as an error.
+pub fn try_ae(grid: &mut [u8], cols: u32, cell: (u32, u32), tank: Tank) -> Result<Tank, EnvError> {
+    let cols_us = cols as usize;
+    if cols == 0 || grid.len() % cols_us != 0 {
+        return Err(EnvError::GridDims { rows: 0, cols });
+    }
+    let rows_us = grid.len() / cols_us;
+    let (r, c) = (cell.0 as usize, cell.1 as usize);
+    if r >= rows_us || c >= cols_us {
+        return Err(EnvError::CellOutside {
+            row: cell.0,
+            col: cell.1,
+        });
+    }
+    let index = r * cols_us + c;
+    let code = grid[index];
+    if CellState::from_code(code).is_none() {
+        return Err(EnvError::BadCode { index, code });
+    }
+    Ok(match (code, tank) {
+        (WATER, _) => Tank::Full,
+        (FIRE1, Tank::Full) => {
+            grid[index] = EXTINGUISHED;
+            Tank::Empty
+        }
+        (2..=4, Tank::Full) => {
+            grid[index] = code - 1;
+            Tank::Empty
+        }
+        _ => tank,
+    })
+}
+
+/// Parses one map row (`cols` space-separated tokens) into `out`
+/// (`out.len()` tokens expected).
+pub fn parse_map_row(row: &str, out: &mut [u8]) -> Result<(), EnvError> {
+    let mut n = 0;
+    for tok in row.split_ascii_whitespace() {
+        let mut chars = tok.chars();
+        let (Some(ch), None) = (chars.next(), chars.next()) else {
+            return Err(EnvError::BadMapRow);
+        };
+        let state = CellState::from_token(ch).ok_or(EnvError::BadMapRow)?;
+        let slot = out.get_mut(n).ok_or(EnvError::BadMapRow)?;
+        *slot = state.code();
+        n += 1;
+    }
+    if n != out.len() {
+        return Err(EnvError::BadMapRow);
+    }
+    Ok(())
+}
+
+/// Writes one grid row as space-separated tokens into `out`; returns the
+/// number of bytes written (`2 * codes.len() - 1`), or `None` if `out` is too
+/// short or a code is invalid.
+pub fn format_map_row(codes: &[u8], out: &mut [u8]) -> Option<usize> {
+    let mut n = 0;
+    for (i, &code) in codes.iter().enumerate() {
+        if i > 0 {
+            *out.get_mut(n)? = b' ';
+            n += 1;
+        }
+        *out.get_mut(n)? = CellState::from_code(code)?.token() as u8;
+        n += 1;
+    }
+    Some(n)
+}
