@@ -102,3 +102,17 @@ pub fn decode(bytes: &[u8], max_raw: usize) -> Result<Vec<Vec<ArchivedBox>>, Arc
     }
     Ok(out)
 }
+
+/// Decodes a table's archive, bounding the decompressed size by the table's
+/// own counts (one box per window), so a hostile archive cannot make this
+/// allocate without bound; checks it holds one box list per flight.
+pub fn decode_table(
+    table: &forshield_runtime::Table<'_>,
+) -> Result<Vec<Vec<ArchivedBox>>, ArchiveError> {
+    let max_raw = 4 + 4 * table.flight_count() + 160 * table.window_count() + 64;
+    let all = decode(table.archive_bytes(), max_raw)?;
+    if all.len() != table.flight_count() {
+        return Err(ArchiveError::Malformed);
+    }
+    Ok(all)
+}

@@ -65,24 +65,9 @@ pub struct BenchReport {
     pub mean_safe_goals: f64,
 }
 
-/// The scenario's environment model (kernel, divisor, period, unsafe
-/// states), borrowing its kernel.
+/// The scenario's environment model (one owner: `query::env_model`).
 pub fn scenario_model(scenario: &Scenario) -> Result<EnvModel<'_>, String> {
-    let mut mask = 0u16;
-    for &c in &scenario.fire.unsafe_states {
-        if c >= 16 {
-            return Err(format!("unsafe state code {c} out of range"));
-        }
-        mask |= 1 << c;
-    }
-    EnvModel::new(
-        &scenario.fire.kernel,
-        scenario.fire.side,
-        scenario.fire.divisor,
-        scenario.fire.period,
-        mask,
-    )
-    .map_err(|e| format!("scenario {}: {e}", scenario.name))
+    crate::query::env_model(scenario).map_err(|e| format!("scenario {}: {e}", scenario.name))
 }
 
 /// Checks that the scenario's grid is the table's.
@@ -170,31 +155,29 @@ pub fn try_run(
     // never sees an error).
     let mut safe_checks = 0usize;
     let mut safe_goals_total = 0usize;
-    {
-        for (o, g) in obs.iter().zip(&goals) {
-            let v = shield
-                .check(
-                    grid,
-                    rows,
-                    cols,
-                    *o,
-                    *g,
-                    &mut Scratch::new(&mut scratch_buf),
-                )
-                .map_err(|e| format!("check {o:?} -> {g:?}: {e}"))?;
-            let k = shield
-                .safe_goals(
-                    grid,
-                    rows,
-                    cols,
-                    *o,
-                    &mut mask,
-                    &mut Scratch::new(&mut scratch_buf),
-                )
-                .map_err(|e| format!("safe_goals {o:?}: {e}"))?;
-            safe_checks += v.is_safe() as usize;
-            safe_goals_total += k;
-        }
+    for (o, g) in obs.iter().zip(&goals) {
+        let v = shield
+            .check(
+                grid,
+                rows,
+                cols,
+                *o,
+                *g,
+                &mut Scratch::new(&mut scratch_buf),
+            )
+            .map_err(|e| format!("check {o:?} -> {g:?}: {e}"))?;
+        let k = shield
+            .safe_goals(
+                grid,
+                rows,
+                cols,
+                *o,
+                &mut mask,
+                &mut Scratch::new(&mut scratch_buf),
+            )
+            .map_err(|e| format!("safe_goals {o:?}: {e}"))?;
+        safe_checks += v.is_safe() as usize;
+        safe_goals_total += k;
     }
     black_box(floor_chain(&floor_buf, &floor_idx, 0));
 

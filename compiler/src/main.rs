@@ -13,6 +13,31 @@ use shieldc::{archive, bench_reach, build, inspect, provenance, query, spec, ver
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+/// `println!` that ends the process quietly when stdout is a closed pipe
+/// (`shieldc inspect T --json | head`), instead of panicking.
+macro_rules! say {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        if let Err(e) = writeln!(std::io::stdout(), $($t)*) {
+            if e.kind() == std::io::ErrorKind::BrokenPipe {
+                std::process::exit(0);
+            }
+        }
+    }};
+}
+
+/// `print!` with the same pipe handling.
+macro_rules! say_raw {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        if let Err(e) = write!(std::io::stdout(), $($t)*) {
+            if e.kind() == std::io::ErrorKind::BrokenPipe {
+                std::process::exit(0);
+            }
+        }
+    }};
+}
+
 #[derive(Parser)]
 #[command(
     name = "shieldc",
@@ -233,12 +258,12 @@ fn run(cli: Cli) -> Result<(), Fail> {
                 .map_err(|e| Fail::Other(e.to_string()))?;
             bar.finish_and_clear();
             if json {
-                println!(
+                say!(
                     "{}",
                     serde_json::json!({"path": b.path, "hash": b.hash, "flights": b.flights, "verified": b.verified, "seconds": b.seconds})
                 );
             } else {
-                println!(
+                say!(
                     "{}: {} flights, {} verified, {:.3} s, {} bytes{}",
                     s.name,
                     b.flights,
@@ -247,7 +272,7 @@ fn run(cli: Cli) -> Result<(), Fail> {
                     b.bytes,
                     if b.existed { " (already built)" } else { "" }
                 );
-                println!("{}", b.path.display());
+                say!("{}", b.path.display());
             }
             Ok(())
         }
@@ -256,12 +281,12 @@ fn run(cli: Cli) -> Result<(), Fail> {
             let t = f.table();
             if json {
                 let v = inspect::to_json(&t).map_err(Fail::Other)?;
-                println!(
+                say!(
                     "{}",
                     serde_json::to_string(&v).map_err(|e| Fail::Other(e.to_string()))?
                 );
             } else {
-                print!("{}", inspect::summary(&t, f.bytes().len()));
+                say_raw!("{}", inspect::summary(&t, f.bytes().len()));
             }
             Ok(())
         }
@@ -346,10 +371,10 @@ fn run(cli: Cli) -> Result<(), Fail> {
                 } else {
                     v[0].clone()
                 };
-                println!("{out}");
+                say!("{out}");
             } else {
                 for (g, v) in &answers {
-                    println!(
+                    say!(
                         "({}, {}) -> ({}, {}): {}",
                         cell.0,
                         cell.1,
@@ -380,9 +405,9 @@ fn run(cli: Cli) -> Result<(), Fail> {
             }
             let r = verify::run(&t, &prov, &arch, samples, seed);
             if json {
-                println!("{}", serde_json::to_string(&r).unwrap());
+                say!("{}", serde_json::to_string(&r).unwrap());
             } else {
-                println!(
+                say!(
                     "{} verified flights × {} samples: {} simulated states checked, {} violations",
                     r.flights_checked,
                     r.samples,
@@ -390,7 +415,7 @@ fn run(cli: Cli) -> Result<(), Fail> {
                     r.violations.len()
                 );
                 for v in &r.violations {
-                    println!("  {v}");
+                    say!("  {v}");
                 }
             }
             if r.violations.is_empty() {
@@ -425,7 +450,7 @@ fn run(cli: Cli) -> Result<(), Fail> {
             };
             write_atomic_file(&out, svg.as_bytes())
                 .map_err(|e| Fail::Other(format!("{}: {e}", out.display())))?;
-            println!("{}", out.display());
+            say!("{}", out.display());
             Ok(())
         }
         Cmd::Bench {
@@ -437,11 +462,11 @@ fn run(cli: Cli) -> Result<(), Fail> {
         } => {
             let f = open_table(&table)?;
             let sc = load_scenario(&scenario)?;
-            let r = shieldc::bench::run(&f.table(), &sc, queries, seed);
+            let r = shieldc::bench::try_run(&f.table(), &sc, queries, seed).map_err(Fail::Input)?;
             if json {
-                println!("{}", serde_json::to_string(&r).unwrap());
+                say!("{}", serde_json::to_string(&r).unwrap());
             } else {
-                print!("{}", shieldc::bench::format_report(&r));
+                say_raw!("{}", shieldc::bench::format_report(&r));
             }
             Ok(())
         }
@@ -459,9 +484,9 @@ fn run(cli: Cli) -> Result<(), Fail> {
                 (samples > 0).then_some(samples),
             );
             if json {
-                println!("{}", serde_json::to_string(&r).unwrap());
+                say!("{}", serde_json::to_string(&r).unwrap());
             } else {
-                print!("{}", bench_reach::format(&r));
+                say_raw!("{}", bench_reach::format(&r));
             }
             Ok(())
         }

@@ -163,16 +163,10 @@ fn state_fill(code: u8) -> &'static str {
 /// raw size is bounded by the table's own counts (one box per window), so a
 /// hostile archive cannot make this allocate without bound.
 pub fn archived_boxes(table: &Table<'_>, index: usize) -> Result<Vec<ArchivedBox>, String> {
-    let max_raw = 4 + 4 * table.flight_count() + 160 * table.window_count() + 64;
-    let mut all = archive::decode(table.archive_bytes(), max_raw).map_err(|e| e.to_string())?;
-    if all.len() != table.flight_count() {
-        return Err(format!(
-            "tube archive holds {} flights, the table {}",
-            all.len(),
-            table.flight_count()
-        ));
-    }
-    Ok(std::mem::take(&mut all[index]))
+    let mut all = archive::decode_table(table).map_err(|e| e.to_string())?;
+    all.get_mut(index)
+        .map(std::mem::take)
+        .ok_or_else(|| "flight index out of range".to_owned())
 }
 
 /// [`flight_svg`] for displacement `d` of a table, with the boxes from its
@@ -754,6 +748,9 @@ fn half_width_panel(
 /// Grids up to this many cells get a dot / cross per goal; larger ones get
 /// runs of green (safe) and red (unsafe) bars, to keep the file small.
 const MARKER_CELLS: u32 = 144;
+/// Cell colours of safe / unsafe goals on big grids.
+const SAFE_FILL: &str = "#81c784";
+const UNSAFE_FILL: &str = "#e57373";
 
 /// Small multiples: one mini-map per start cell (arranged like the map),
 /// each marking which goals are safe from that start cell with tank Empty and
@@ -802,7 +799,7 @@ pub fn scenario_svg(table: &Table<'_>, scenario: &Scenario) -> Result<String, St
     let grid_w = cols_f * (mini_w + gap) - gap;
     let grid_h = rows_f * (mini_h + gap + label_h) - gap;
     let legend_h = 70.0;
-    let width = (ml * 2.0 + grid_w).max(720.0);
+    let width = (ml * 2.0 + grid_w).max(760.0);
     let height = mt + grid_h + 24.0 + legend_h;
 
     let mut out = String::with_capacity(64 * 1024 + rc * rc * 16);
@@ -826,11 +823,7 @@ pub fn scenario_svg(table: &Table<'_>, scenario: &Scenario) -> Result<String, St
         "start",
         11.0,
         " fill=\"#555\"",
-        &format!(
-            "one map per start cell (outlined), arranged like the map; initial map, tank empty, phase unknown; {} of {} (start, goal) pairs safe",
-            total_safe,
-            rc * rc
-        ),
+        "one map per start cell (outlined), arranged like the map: the initial map, tank empty, phase unknown",
     );
     let unsafe_names: Vec<&str> = scenario
         .fire
@@ -846,7 +839,9 @@ pub fn scenario_svg(table: &Table<'_>, scenario: &Scenario) -> Result<String, St
         11.0,
         " fill=\"#555\"",
         &format!(
-            "table {} ({}); unsafe states: {}; fire period {} s",
+            "{} of {} (start, goal) pairs safe; table {} ({}); unsafe states: {}; fire period {} s",
+            total_safe,
+            rc * rc,
             table.name(),
             String::from_utf8_lossy(&table.hash_hex16()),
             unsafe_names.join(", "),
@@ -854,19 +849,26 @@ pub fn scenario_svg(table: &Table<'_>, scenario: &Scenario) -> Result<String, St
         ),
     );
 
-    // The map, drawn once.
-    let stroke_w = if cp >= 8.0 { 0.5 } else { 0.0 };
+    // The map, drawn once. With markers it is the whole map under the
+    // markers; without (big grids) the mask colours whole cells and the map
+    // draws its non-UNLIT cells as inset squares on top of it.
+    let markers = rows * cols <= MARKER_CELLS;
+    let stroke_w = if markers && cp >= 8.0 { 0.5 } else { 0.0 };
+    let inset = if markers { 0.0 } else { (cp * 0.2).floor() };
     out.push_str("<defs>\n<g id=\"m\">\n");
     for r in 0..rows as usize {
         for c in 0..cols as usize {
             let code = grid[r * cols as usize + c];
+            if !markers && code == CellState::Unlit.code() {
+                continue;
+            }
             let _ = writeln!(
                 out,
                 "<rect x=\"{}\" y=\"{}\" width=\"{}\" height=\"{}\" fill=\"{}\"/>",
-                n(c as f64 * cp),
-                n(r as f64 * cp),
-                n(cp),
-                n(cp),
+                n(c as f64 * cp + inset),
+                n(r as f64 * cp + inset),
+                n(cp - 2.0 * inset),
+                n(cp - 2.0 * inset),
                 state_fill(code)
             );
         }
@@ -892,7 +894,6 @@ pub fn scenario_svg(table: &Table<'_>, scenario: &Scenario) -> Result<String, St
     );
     out.push_str("</g>\n</defs>\n");
 
-    let markers = rows * cols <= MARKER_CELLS;
     let dot_w = cp * 0.42;
     let arm = cp * 0.2;
     let cross_w = (cp * 0.11).max(1.0);
@@ -904,21 +905,23 @@ pub fn scenario_svg(table: &Table<'_>, scenario: &Scenario) -> Result<String, St
         let k = mask.iter().filter(|&&b| b).count();
         let _ = writeln!(out, "<g transform=\"translate({},{})\">", n(ox), n(oy));
         if label_h > 0.0 {
-            text(
-                &mut out,
-                0.0,
-                -6.0,
-                "start",
-                10.0,
-                " fill=\"#333\"",
-                &format!("from ({sr}, {sc}): {k} safe"),
-            );
+            let label = if mini_w >= 110.0 {
+                format!("from ({sr}, {sc}): {k} safe")
+            } else if mini_w >= 84.0 {
+                format!("({sr}, {sc}): {k} safe")
+            } else if mini_w >= 56.0 {
+                format!("({sr}, {sc}): {k}")
+            } else {
+                format!("{sr},{sc}")
+            };
+            text(&mut out, 0.0, -6.0, "start", 10.0, " fill=\"#333\"", &label);
         }
         let _ = writeln!(
             out,
-            "<title>start ({sr}, {sc}): {k} of {rc} goals safe</title><use href=\"#m\" xlink:href=\"#m\"/>"
+            "<title>start ({sr}, {sc}): {k} of {rc} goals safe</title>"
         );
         if markers {
+            let _ = writeln!(out, "<use href=\"#m\" xlink:href=\"#m\"/>");
             let (mut safe_d, mut unsafe_d) = (String::new(), String::new());
             for (g, &ok) in mask.iter().enumerate() {
                 let (gr, gc) = ((g / cols as usize) as f64, (g % cols as usize) as f64);
@@ -957,7 +960,7 @@ pub fn scenario_svg(table: &Table<'_>, scenario: &Scenario) -> Result<String, St
                 );
             }
         } else {
-            // Runs per row: a horizontal bar of height cp/2 over each run.
+            // Runs per row: one horizontal bar of the cell's height per run.
             let (mut safe_d, mut unsafe_d) = (String::new(), String::new());
             for r in 0..rows as usize {
                 let row = &mask[r * cols as usize..(r + 1) * cols as usize];
@@ -979,11 +982,16 @@ pub fn scenario_svg(table: &Table<'_>, scenario: &Scenario) -> Result<String, St
                     c = e;
                 }
             }
-            for (d, color) in [(safe_d, "#1b9e3a"), (unsafe_d, "#d32f2f")] {
+            for (d, color) in [(safe_d, SAFE_FILL), (unsafe_d, UNSAFE_FILL)] {
                 if !d.is_empty() {
-                    let _ = writeln!(out, "<path d=\"{d}\" stroke=\"{color}\" stroke-opacity=\"0.75\" stroke-width=\"{}\"/>", n(cp * 0.5));
+                    let _ = writeln!(
+                        out,
+                        "<path d=\"{d}\" stroke=\"{color}\" stroke-width=\"{}\"/>",
+                        n(cp)
+                    );
                 }
             }
+            let _ = writeln!(out, "<use href=\"#m\" xlink:href=\"#m\"/>");
         }
         // The start cell.
         let sw = (cp * 0.12).clamp(1.0, 3.0);
@@ -1011,7 +1019,7 @@ pub fn scenario_svg(table: &Table<'_>, scenario: &Scenario) -> Result<String, St
     // Legend.
     let ly = mt + grid_h + 30.0;
     let mut lx = ml;
-    let swatch = |out: &mut String, lx: &mut f64, fill: &str, label: &str| {
+    let swatch = |out: &mut String, lx: &mut f64, ly: f64, fill: &str, label: &str| {
         let _ = writeln!(
             out,
             "<rect x=\"{}\" y=\"{}\" width=\"14\" height=\"14\" fill=\"{fill}\" stroke=\"#777\" stroke-width=\"0.5\"/>",
@@ -1019,7 +1027,7 @@ pub fn scenario_svg(table: &Table<'_>, scenario: &Scenario) -> Result<String, St
             n(ly - 11.0)
         );
         text(out, *lx + 19.0, ly, "start", 11.0, "", label);
-        *lx += 26.0 + 6.5 * label.len() as f64;
+        *lx += 30.0 + 7.0 * label.chars().count() as f64;
     };
     for (code, label) in [
         (5u8, "unlit"),
@@ -1031,7 +1039,7 @@ pub fn scenario_svg(table: &Table<'_>, scenario: &Scenario) -> Result<String, St
         (7, "obstacle"),
         (8, "water"),
     ] {
-        swatch(&mut out, &mut lx, state_fill(code), label);
+        swatch(&mut out, &mut lx, ly, state_fill(code), label);
     }
     let ly2 = ly + 26.0;
     let mut lx = ml;
@@ -1053,8 +1061,14 @@ pub fn scenario_svg(table: &Table<'_>, scenario: &Scenario) -> Result<String, St
         text(&mut out, lx + 19.0, ly2, "start", 11.0, "", "unsafe goal");
         lx += 100.0;
     } else {
-        swatch(&mut out, &mut lx, "#1b9e3a", "safe goal");
-        swatch(&mut out, &mut lx, "#d32f2f", "unsafe goal");
+        swatch(&mut out, &mut lx, ly2, SAFE_FILL, "safe goal (cell colour)");
+        swatch(
+            &mut out,
+            &mut lx,
+            ly2,
+            UNSAFE_FILL,
+            "unsafe goal (cell colour)",
+        );
     }
     let _ = writeln!(
         out,

@@ -10,6 +10,9 @@ use serde_json::{json, Value};
 pub fn env_model(s: &Scenario) -> Result<EnvModel<'_>, String> {
     let mut mask = 0u16;
     for &c in &s.fire.unsafe_states {
+        if c >= 16 {
+            return Err(format!("unsafe state code {c} out of range"));
+        }
         mask |= 1 << c;
     }
     mask |= forshield_runtime::env::UNSAFE_OBSTACLE;

@@ -68,6 +68,9 @@ use nalgebra::SMatrix;
 
 type M9 = SMatrix<f64, 9, 9>;
 
+/// Largest `h ‖|J|‖∞` accepted for a step (the series then converges fast).
+const MAX_STEP_NORM: f64 = 0.9;
+
 /// Relative bound on floating-point error of dot products of length ≤ 11.
 const ERR: f64 = 1e-14;
 /// Absolute term covering underflow.
@@ -80,6 +83,8 @@ pub struct ReachConfig {
     pub step: f64,
     /// Maximum number of zonotope generators (multiple of 9 recommended).
     pub max_generators: usize,
+    /// Terms of the Picard/Dyson series for the flow Jacobian (≥ 1).
+    pub dyson_terms: usize,
 }
 
 impl Default for ReachConfig {
@@ -87,6 +92,7 @@ impl Default for ReachConfig {
         ReachConfig {
             step: 0.02,
             max_generators: 45,
+            dyson_terms: 4,
         }
     }
 }
@@ -156,13 +162,13 @@ impl MR {
     /// `γ |mid A| |mid B| ≤ ERR · rowsum(|mid A|)_i · max|mid B|`, which
     /// costs O(n²) instead of a fourth matrix product.
     fn mul(&self, o: &MR) -> MR {
-        let mid = self.mid * o.mid;
+        let mid = mm(&self.mid, &o.mid);
         let am = self.mid.abs();
         let bm = o.mid.abs();
         let bmax = bm.max();
-        let mut rad = self.rad * (bm + o.rad);
+        let mut rad = mm(&self.rad, &(bm + o.rad));
         if o.rad.iter().any(|&x| x != 0.0) {
-            rad += am * o.rad;
+            rad += mm(&am, &o.rad);
         }
         for i in 0..9 {
             let rs: f64 = am.row(i).sum();
@@ -186,6 +192,40 @@ impl MR {
             rad: inflate(rad),
         }
     }
+}
+
+/// `A B` for 9×9 column-major matrices, written so the inner loop runs down
+/// contiguous columns (it vectorises; nalgebra's generic product did not).
+/// Same rounding model as any dot-product order: error ≤ γ₉|A||B|.
+#[inline]
+fn mm(a: &M9, b: &M9) -> M9 {
+    let (a, bs) = (a.as_slice(), b.as_slice());
+    let mut c = [0.0f64; 81];
+    for j in 0..9 {
+        let cj = &mut c[j * 9..j * 9 + 9];
+        for k in 0..9 {
+            let bkj = bs[j * 9 + k];
+            let ak = &a[k * 9..k * 9 + 9];
+            for i in 0..9 {
+                cj[i] += ak[i] * bkj;
+            }
+        }
+    }
+    M9::from_column_slice(&c)
+}
+
+/// `A x` for a 9×9 column-major matrix.
+#[inline]
+fn mv(a: &M9, x: &[f64; 9]) -> [f64; 9] {
+    let a = a.as_slice();
+    let mut y = [0.0f64; 9];
+    for k in 0..9 {
+        let xk = x[k];
+        for i in 0..9 {
+            y[i] += a[k * 9 + i] * xk;
+        }
+    }
+    y
 }
 
 fn inflate(m: M9) -> M9 {
@@ -304,11 +344,11 @@ fn reduce(gens: &mut Vec<[f64; 9]>, max: usize) {
 }
 
 /// `[M] ⊇ Dphi_h` over the box, given `[J]`.
-fn flow_jacobian(j: &MR, h: f64) -> Option<MR> {
+fn flow_jacobian(j: &MR, h: f64, terms: usize) -> Option<MR> {
     // [Y] = I ± (exp(h|J|) - I), entrywise, from the comparison system.
     let n_abs = (j.mid.abs() + j.rad) * h;
     let norm = n_abs.row_iter().map(|r| r.sum()).fold(0.0f64, f64::max);
-    if !(norm < 0.5) {
+    if !(norm < MAX_STEP_NORM) {
         return None;
     }
     // Every entry of exp(h|J|) - I is at most its row sum, which is at most
@@ -318,15 +358,22 @@ fn flow_jacobian(j: &MR, h: f64) -> Option<MR> {
         mid: M9::identity(),
         rad: M9::from_element(c),
     };
-    let p1 = *j;
-    let p2 = j.mul(&p1);
-    let p3 = j.mul(&p2);
-    let p4 = j.mul(&p3).mul(&y);
-    let m = MR::identity()
-        .add_scaled(h, &p1)
-        .add_scaled(h * h / 2.0, &p2)
-        .add_scaled(h * h * h / 6.0, &p3)
-        .add_scaled(h * h * h * h / 24.0, &p4);
+    // Σ_{k<K} h^k/k! [J]^k + h^K/K! [J]^K [Y], term by term. The rounding of
+    // the coefficients h^k/k! (relative ≤ K·2⁻⁵²) is covered by `ERR`.
+    let terms = terms.max(1);
+    let mut m = MR::identity();
+    let mut p = *j;
+    let mut coef = h;
+    for k in 1..=terms {
+        if k == terms {
+            p = p.mul(&y);
+        }
+        m = m.add_scaled(coef, &p);
+        if k < terms {
+            p = j.mul(&p);
+            coef *= h / (k + 1) as f64;
+        }
+    }
     m.is_finite().then_some(m)
 }
 
@@ -369,20 +416,24 @@ enum StepFail {
 /// generators.
 fn try_step(
     prob: &FlightProblem,
+    cfg: &ReachConfig,
     gens: &[[f64; 9]],
     t0: f64,
     t1: f64,
 ) -> Result<(TubeStep, Vec<[f64; 9]>), StepFail> {
     let p = &prob.params;
+    // The real step length t1 - t0 is within one rounding of `h`; the
+    // a-priori box uses an upper bound, the series' coefficients absorb the
+    // relative error in `ERR`.
     let h = t1 - t0;
     let rf = reference_over(p, &prob.leg, Iv::new(t0, t1));
     let b = zono_hull(gens);
-    let s = a_priori(p, &rf, &b, h).ok_or(StepFail::Retry)?;
+    let s = a_priori(p, &rf, &b, h.next_up()).ok_or(StepFail::Retry)?;
     let jac = MR::from_iv(&jacobian_iv(p, &rf, &s));
     if !jac.is_finite() {
         return Err(StepFail::Diverged);
     }
-    let m = flow_jacobian(&jac, h).ok_or(StepFail::Retry)?;
+    let m = flow_jacobian(&jac, h, cfg.dyson_terms).ok_or(StepFail::Retry)?;
     // Tube over the step: reference over the step plus S.
     let xr = [
         rf.pos[0],
@@ -408,11 +459,11 @@ fn try_step(
     // Zonotope update: mid(M) Z plus the box rad(M)|Z| (+ rounding).
     let mut new_gens = Vec::with_capacity(gens.len() + 9);
     for g in gens {
-        let w = m.mid * nalgebra::SVector::<f64, 9>::from_column_slice(g);
-        new_gens.push(core::array::from_fn(|i| w[i]));
+        new_gens.push(mv(&m.mid, g));
     }
-    let bv = nalgebra::SVector::<f64, 9>::from_column_slice(&b);
-    let err = m.rad * bv + (m.mid.abs() * bv) * ERR;
+    let rb = mv(&m.rad, &b);
+    let ab = mv(&m.mid.abs(), &b);
+    let err: [f64; 9] = core::array::from_fn(|i| rb[i] + ab[i] * ERR);
     for i in 0..9 {
         let r = err[i] * (1.0 + ERR) + TINY;
         let mut g = [0.0; 9];
@@ -459,7 +510,7 @@ pub fn tube(prob: &FlightProblem, cfg: &ReachConfig) -> Tube {
         let mut fails = 0;
         while t < t1 {
             let t_next = if t + h >= t1 { t1 } else { t + h };
-            match try_step(prob, &gens, t, t_next) {
+            match try_step(prob, cfg, &gens, t, t_next) {
                 Ok((st, g)) => {
                     let z_ok = st.lo[2] >= prob.z_band.0 && st.hi[2] <= prob.z_band.1;
                     steps.push(st);

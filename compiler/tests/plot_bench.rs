@@ -7,6 +7,7 @@ use shieldc::compile::CompileConfig;
 use shieldc::flight::{Flight, Status, Window};
 use shieldc::spec::{parse_scenario, parse_spec, Scenario};
 use shieldc::{archive, bench, plot};
+use std::collections::BTreeSet;
 use std::path::PathBuf;
 use std::sync::OnceLock;
 
@@ -99,59 +100,67 @@ fn assert_balanced(svg: &str) {
 #[test]
 fn flight_svg_draws_footprint_tube_and_panels() {
     let t = table();
-    let d = (2, -1);
-    let flight = t.flight(d.0, d.1).unwrap();
-    assert!(flight.verified(), "the small guard verifies every flight");
-    let index = t.index_of(d.0, d.1).unwrap();
-    let boxes = plot::archived_boxes(&t, index).unwrap();
-    assert_eq!(boxes, archive::window_boxes(&fixture().flights[index]));
-    assert_eq!(boxes.len(), flight.window_count() as usize);
+    // Every flight of the table, verified or not (the picture says which).
+    for (index, compiled) in fixture().flights.iter().enumerate() {
+        let flight = t.flight_at(index).unwrap();
+        let d = flight.d();
+        assert_eq!([d.0, d.1], compiled.d);
+        let boxes = plot::archived_boxes(&t, index).unwrap();
+        assert_eq!(boxes, archive::window_boxes(compiled));
+        assert_eq!(boxes.len(), flight.window_count() as usize);
 
-    let svg = plot::flight_svg(&t.geometry(), flight, &boxes);
-    assert!(svg.starts_with("<svg"));
-    assert!(svg.trim_end().ends_with("</svg>"));
-    assert_balanced(&svg);
-    assert_eq!(
-        svg.matches("class=\"fp\"").count(),
-        flight.union_cells().len()
-    );
-    for needle in [
-        "d = (2, -1)",
-        "T(d) =",
-        "t* =",
-        "verified",
-        "x (m)",
-        "y (m)",
-        "time since the start",
-        "half-width (m)",
-    ] {
-        assert!(svg.contains(needle), "missing {needle:?}");
+        let svg = plot::flight_svg(&t.geometry(), flight, &boxes);
+        assert!(svg.starts_with("<svg"));
+        assert!(svg.trim_end().ends_with("</svg>"));
+        assert_balanced(&svg);
+        // One footprint rect per distinct cell of the compiled windows.
+        let cells: BTreeSet<[i32; 2]> = compiled
+            .windows
+            .iter()
+            .flat_map(|w| w.cells.iter().copied())
+            .collect();
+        assert_eq!(
+            svg.matches("class=\"fp\"").count(),
+            cells.len(),
+            "flight {d:?}"
+        );
+        let verdict = if compiled.verified() {
+            "verified"
+        } else {
+            "UNVERIFIED ("
+        };
+        let title = format!("d = ({}, {})", d.0, d.1);
+        for needle in [
+            title.as_str(),
+            "T(d) =",
+            "t* =",
+            verdict,
+            "x (m)",
+            "y (m)",
+            "time since the start",
+            "half-width (m)",
+        ] {
+            assert!(svg.contains(needle), "flight {d:?}: missing {needle:?}");
+        }
+        // One path per axis in the half-width panel.
+        assert_eq!(
+            svg.matches("stroke-width=\"1.6\"").count(),
+            3,
+            "flight {d:?}"
+        );
+        assert!(svg.len() < 200_000, "flight svg is {} bytes", svg.len());
+        if d == (2, -1) {
+            dump("flight_2_-1.svg", &svg);
+        }
+        // The table-level helper draws the same picture.
+        assert_eq!(plot::flight_svg_of(&t, d).unwrap(), svg);
     }
-    // One path per axis in the half-width panel.
-    assert_eq!(svg.matches("stroke-width=\"1.6\"").count(), 3);
-    assert!(svg.len() < 200_000, "flight svg is {} bytes", svg.len());
-    dump("flight_2_-1.svg", &svg);
-
-    // The table-level helper draws the same picture.
-    assert_eq!(plot::flight_svg_of(&t, d).unwrap(), svg);
     assert!(plot::flight_svg_of(&t, (3, 0)).is_err());
 
     // Without archive boxes it still draws, and says so.
-    let bare = plot::flight_svg(&t.geometry(), flight, &[]);
+    let bare = plot::flight_svg(&t.geometry(), t.flight(2, -1).unwrap(), &[]);
     assert_balanced(&bare);
     assert!(bare.contains("no tube boxes"));
-
-    // The zero displacement (hover) has start == goal.
-    let hover = plot::flight_svg(
-        &t.geometry(),
-        t.flight(0, 0).unwrap(),
-        &plot::archived_boxes(&t, t.index_of(0, 0).unwrap()).unwrap(),
-    );
-    assert_balanced(&hover);
-    assert_eq!(
-        hover.matches("class=\"fp\"").count(),
-        t.flight(0, 0).unwrap().union_cells().len()
-    );
 }
 
 #[test]
