@@ -273,21 +273,36 @@ impl Mul for Iv {
     fn mul(self, o: Iv) -> Iv {
         let (a, b, c, d) = (self.lo, self.hi, o.lo, o.hi);
         // Exact zero times anything finite is exact: avoid widening 0 * x.
-        if a == 0.0 && b == 0.0 || c == 0.0 && d == 0.0 {
-            if self.is_finite() && o.is_finite() {
-                return Iv::point(0.0);
-            }
+        if (a == 0.0 && b == 0.0 || c == 0.0 && d == 0.0) && self.is_finite() && o.is_finite() {
+            return Iv::point(0.0);
         }
-        let p1 = a * c;
-        let p2 = a * d;
-        let p3 = b * c;
-        let p4 = b * d;
-        let lo = p1.min(p2).min(p3.min(p4));
-        let hi = p1.max(p2).max(p3.max(p4));
-        if lo.is_nan() || hi.is_nan() || p1.is_nan() || p2.is_nan() || p3.is_nan() || p4.is_nan() {
+        // Sign cases (both non-negative / both non-positive / one of each)
+        // need two products; the mixed case needs four.
+        let (lo, hi) = if a >= 0.0 && c >= 0.0 {
+            (a * c, b * d)
+        } else if b <= 0.0 && d <= 0.0 {
+            (b * d, a * c)
+        } else if a >= 0.0 && d <= 0.0 {
+            (b * c, a * d)
+        } else if b <= 0.0 && c >= 0.0 {
+            (a * d, b * c)
+        } else {
+            let p1 = a * c;
+            let p2 = a * d;
+            let p3 = b * c;
+            let p4 = b * d;
+            if p1.is_nan() || p2.is_nan() || p3.is_nan() || p4.is_nan() {
+                return Iv::ENTIRE;
+            }
+            (p1.min(p2).min(p3.min(p4)), p1.max(p2).max(p3.max(p4)))
+        };
+        if lo.is_nan() || hi.is_nan() {
             return Iv::ENTIRE;
         }
-        Iv::norm(dn(lo), up(hi))
+        Iv {
+            lo: dn(lo),
+            hi: up(hi),
+        }
     }
 }
 
@@ -327,6 +342,41 @@ mod tests {
         assert!(!(a / b).is_finite());
         assert!((b / a).contains(-3.0));
         assert!(Iv::point(2.0).sqrt().contains(2f64.sqrt()));
+    }
+
+    #[test]
+    fn mul_sign_cases_enclose() {
+        let vals = [-3.5, -1.0, -0.25, 0.0, 0.5, 2.0, 7.0];
+        for &a in &vals {
+            for &b in &vals {
+                if a > b {
+                    continue;
+                }
+                for &c in &vals {
+                    for &d in &vals {
+                        if c > d {
+                            continue;
+                        }
+                        let p = Iv::new(a, b) * Iv::new(c, d);
+                        for x in [a, b, 0.5 * (a + b)] {
+                            for y in [c, d, 0.5 * (c + d)] {
+                                assert!(p.contains(x * y), "[{a},{b}]*[{c},{d}] ∌ {x}*{y}");
+                            }
+                        }
+                        // Tight: the true endpoints are products of endpoints.
+                        let ps = [a * c, a * d, b * c, b * d];
+                        let lo = ps.iter().cloned().fold(f64::INFINITY, f64::min);
+                        let hi = ps.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+                        assert!(
+                            p.lo <= lo
+                                && p.hi >= hi
+                                && p.lo >= lo.next_down()
+                                && p.hi <= hi.next_up()
+                        );
+                    }
+                }
+            }
+        }
     }
 
     #[test]

@@ -52,13 +52,16 @@ pub fn verdict_json(goal: (u32, u32), v: &Verdict) -> Value {
     o
 }
 
+/// A goal and the runtime's verdict on it.
+pub type Answer = ((u32, u32), Verdict);
+
 /// Answers `goals` for one observation on the scenario's initial map.
 pub fn answer(
     table: &Table<'_>,
     s: &Scenario,
     obs: Obs,
     goals: &[(u32, u32)],
-) -> Result<Vec<((u32, u32), Verdict)>, String> {
+) -> Result<Vec<Answer>, String> {
     let model = env_model(s)?;
     let shield = Shield::new(*table, model);
     let mut buf = vec![0u8; shield.scratch_len()];

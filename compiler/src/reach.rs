@@ -182,6 +182,25 @@ impl MR {
             rad: inflate(rad),
         }
     }
+    /// Enclosure of `{P (I + E) : P ∈ self, |E_ij| ≤ c}`: `P E` is bounded
+    /// entrywise by `c · rowsum_i(|mid| + rad)`, an O(n²) bound.
+    fn mul_y(&self, c: f64) -> MR {
+        let mut rad = self.rad;
+        for i in 0..9 {
+            let rs: f64 = (0..9)
+                .map(|k| self.mid[(i, k)].abs() + self.rad[(i, k)])
+                .sum();
+            let e = c * rs;
+            for j in 0..9 {
+                rad[(i, j)] += e;
+            }
+        }
+        MR {
+            mid: self.mid,
+            rad: inflate(rad),
+        }
+    }
+
     /// Enclosure of `{A + c B}` for a double `c >= 0`.
     fn add_scaled(&self, c: f64, o: &MR) -> MR {
         let scaled = o.mid * c;
@@ -348,16 +367,13 @@ fn flow_jacobian(j: &MR, h: f64, terms: usize) -> Option<MR> {
     // [Y] = I ± (exp(h|J|) - I), entrywise, from the comparison system.
     let n_abs = (j.mid.abs() + j.rad) * h;
     let norm = n_abs.row_iter().map(|r| r.sum()).fold(0.0f64, f64::max);
-    if !(norm < MAX_STEP_NORM) {
+    // NaN compares false, so a NaN norm also refuses the step.
+    if norm.is_nan() || norm >= MAX_STEP_NORM {
         return None;
     }
     // Every entry of exp(h|J|) - I is at most its row sum, which is at most
     // exp(‖h|J|‖∞) - 1.
     let c = (norm.exp() - 1.0) * (1.0 + 1e-12) + TINY;
-    let y = MR {
-        mid: M9::identity(),
-        rad: M9::from_element(c),
-    };
     // Σ_{k<K} h^k/k! [J]^k + h^K/K! [J]^K [Y], term by term. The rounding of
     // the coefficients h^k/k! (relative ≤ K·2⁻⁵²) is covered by `ERR`.
     let terms = terms.max(1);
@@ -366,7 +382,7 @@ fn flow_jacobian(j: &MR, h: f64, terms: usize) -> Option<MR> {
     let mut coef = h;
     for k in 1..=terms {
         if k == terms {
-            p = p.mul(&y);
+            p = p.mul_y(c);
         }
         m = m.add_scaled(coef, &p);
         if k < terms {

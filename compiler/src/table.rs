@@ -1,15 +1,16 @@
-//! The table writer: lays out compiled flights in the wire format of
+//! The table writer: turns compiled flights into the wire format of
 //! `tables/FORMAT.md` and writes the file atomically under its content-hashed
 //! name.
 //!
-//! Why it is built this way: the format (magic, version, section ids, field
-//! offsets, record sizes) is owned by the runtime crate, whose constants this
-//! writer uses, and the runtime's validating reader is the judge — every
-//! encoded table is read back with `Table::from_bytes` before it is returned,
-//! so the compiler can never emit a table the runtime refuses. The layout is
-//! canonical (flights in displacement-index order, cells sorted, records
-//! back to back, zero padding), so the same input gives the same bytes no
-//! matter in which order the parallel reach engine delivered the flights.
+//! Why it is built this way: the format (constants and byte layout) has one
+//! owner, the runtime crate, whose `writer::encode` lays out the bytes next to
+//! the reader that judges them (every encoded table is read back with
+//! `Table::from_bytes_verified` before it is returned, so the compiler can
+//! never emit a table the runtime refuses). This module only converts
+//! [`Flight`]s (whose cells are `i32`) into the runtime's raw flights. The
+//! layout is canonical (flights in displacement-index order, cells sorted,
+//! records back to back, zero padding), so the same input gives the same
+//! bytes whatever order the parallel reach engine delivered the flights in.
 //! Files are written to a temporary name in the target directory, fsynced,
 //! renamed into place and the directory fsynced: a crash never leaves a
 //! half-written table under the final name, and a mapped table is never
@@ -20,11 +21,8 @@ use std::io::{self, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use forshield_runtime::hash::content_hash;
-use forshield_runtime::table::{
-    self as format, displacement_index, flight_count_for, flight_rec, header, section, valid_name,
-    window_rec, Table, TableError, CELL_RECORD_LEN,
-};
+use forshield_runtime::table::{valid_name, FlightStatus, Table, TableError};
+use forshield_runtime::writer::{self, RawFlight, RawWindow, WriteError};
 
 use crate::flight::{Flight, Status, Unverified};
 
@@ -55,32 +53,19 @@ pub enum EncodeError {
     Rejected(#[from] TableError),
 }
 
-/// The format's status code of a flight status.
-pub fn status_code(status: Status) -> u32 {
+/// The runtime's status of a flight status.
+pub fn flight_status(status: Status) -> FlightStatus {
     match status {
-        Status::Verified => format::STATUS_VERIFIED,
-        Status::Unverified(Unverified::NotSettled) => format::STATUS_NOT_SETTLED,
-        Status::Unverified(Unverified::Altitude) => format::STATUS_ALTITUDE,
-        Status::Unverified(Unverified::Diverged) => format::STATUS_DIVERGED,
+        Status::Verified => FlightStatus::Verified,
+        Status::Unverified(Unverified::NotSettled) => FlightStatus::NotSettled,
+        Status::Unverified(Unverified::Altitude) => FlightStatus::Altitude,
+        Status::Unverified(Unverified::Diverged) => FlightStatus::Diverged,
     }
 }
 
-fn put_u32(b: &mut [u8], at: usize, v: u32) {
-    b[at..at + 4].copy_from_slice(&v.to_le_bytes());
-}
-fn put_u64(b: &mut [u8], at: usize, v: u64) {
-    b[at..at + 8].copy_from_slice(&v.to_le_bytes());
-}
-fn put_i16(b: &mut [u8], at: usize, v: i16) {
-    b[at..at + 2].copy_from_slice(&v.to_le_bytes());
-}
-fn put_f64(b: &mut [u8], at: usize, v: f64) {
-    b[at..at + 8].copy_from_slice(&v.to_le_bytes());
-}
-
-fn push_cell(pool: &mut Vec<u8>, c: (i16, i16)) {
-    pool.extend_from_slice(&c.0.to_le_bytes());
-    pool.extend_from_slice(&c.1.to_le_bytes());
+/// The format's status code of a flight status.
+pub fn status_code(status: Status) -> u32 {
+    flight_status(status).code()
 }
 
 /// Encodes a table; see [`try_encode`]. Panics if the input is inconsistent
@@ -100,8 +85,9 @@ pub fn encode(
 /// Encodes one flight per displacement of the grid (any order; exactly one
 /// each) into the table format, hash filled in. Window cells are sorted and
 /// de-duplicated (they are sets); windows are kept in the given order, which
-/// must be by time. The result is deterministic and is accepted by the
-/// runtime's `Table::from_bytes` (checked before returning).
+/// must be by time. The tube steps are not part of the table (they go to the
+/// archive). The result is deterministic and is accepted by the runtime's
+/// `Table::from_bytes_verified`.
 pub fn try_encode(
     name: &str,
     geometry: &TableGeometry,
@@ -109,165 +95,47 @@ pub fn try_encode(
     provenance: &[u8],
     archive: &[u8],
 ) -> Result<Vec<u8>, EncodeError> {
-    if !valid_name(name.as_bytes()) {
-        return Err(EncodeError::Name(name.to_owned()));
-    }
-    geometry.validate().map_err(EncodeError::Geometry)?;
-    let (rows, cols) = (geometry.rows, geometry.cols);
-    let n = flight_count_for(rows, cols) as usize;
-    let mut slots: Vec<Option<&Flight>> = vec![None; n];
-    for f in flights {
-        let (dr, dc) = (f.d[0], f.d[1]);
-        let i = displacement_index(rows, cols, dr, dc).ok_or(EncodeError::Outside(dr, dc))?;
-        if slots[i].replace(f).is_some() {
-            return Err(EncodeError::Duplicate(dr, dc));
-        }
-    }
-
-    let mut recs = vec![0u8; n * flight_rec::LEN];
-    let mut windows: Vec<u8> = Vec::new();
-    let mut pool: Vec<u8> = Vec::new();
-    let mut window_count: u64 = 0;
-    let mut cell_count: u64 = 0;
-    let mut max_t_end: f64 = 0.0;
-    for (i, slot) in slots.iter().enumerate() {
-        let (edr, edc) = format::displacement_at(rows, cols, i).expect("index in range");
-        let f = slot.ok_or(EncodeError::Missing(edr, edc))?;
-        let to_i16 = |c: &[i32; 2]| match (i16::try_from(c[0]), i16::try_from(c[1])) {
-            (Ok(r), Ok(k)) => Ok((r, k)),
-            _ => Err(EncodeError::CellRange(edr, edc, c[0], c[1])),
-        };
-        let mut win_cells: Vec<Vec<(i16, i16)>> = Vec::with_capacity(f.windows.len());
-        for w in &f.windows {
-            let mut cells = w.cells.iter().map(to_i16).collect::<Result<Vec<_>, _>>()?;
-            cells.sort_unstable();
-            cells.dedup();
-            win_cells.push(cells);
-        }
-        let mut union: Vec<(i16, i16)> = win_cells.iter().flatten().copied().collect();
-        union.sort_unstable();
-        union.dedup();
-
-        let rec = &mut recs[i * flight_rec::LEN..(i + 1) * flight_rec::LEN];
-        put_i16(rec, flight_rec::DR, edr as i16);
-        put_i16(rec, flight_rec::DC, edc as i16);
-        put_u32(rec, flight_rec::STATUS, status_code(f.status));
-        put_f64(rec, flight_rec::DURATION, f.duration);
-        put_f64(rec, flight_rec::T_END, f.t_end);
-        let u32_of = |x: u64| u32::try_from(x).map_err(|_| EncodeError::TooLarge);
-        put_u32(rec, flight_rec::WINDOW_FIRST, u32_of(window_count)?);
-        put_u32(
-            rec,
-            flight_rec::WINDOW_COUNT,
-            u32_of(f.windows.len() as u64)?,
-        );
-        put_u32(rec, flight_rec::UNION_FIRST, u32_of(cell_count)?);
-        put_u32(rec, flight_rec::UNION_COUNT, u32_of(union.len() as u64)?);
-        if let (Some(&first), Some(&last)) = (union.first(), union.last()) {
-            put_i16(rec, flight_rec::BBOX_DR_MIN, first.0);
-            put_i16(rec, flight_rec::BBOX_DR_MAX, last.0);
-            put_i16(
-                rec,
-                flight_rec::BBOX_DC_MIN,
-                union.iter().map(|c| c.1).min().unwrap_or(0),
-            );
-            put_i16(
-                rec,
-                flight_rec::BBOX_DC_MAX,
-                union.iter().map(|c| c.1).max().unwrap_or(0),
-            );
-        }
-        for &c in &union {
-            push_cell(&mut pool, c);
-        }
-        cell_count += union.len() as u64;
-        for (w, cells) in f.windows.iter().zip(&win_cells) {
-            let mut wrec = [0u8; window_rec::LEN];
-            put_f64(&mut wrec, window_rec::T0, w.t0);
-            put_f64(&mut wrec, window_rec::T1, w.t1);
-            put_u32(&mut wrec, window_rec::CELL_FIRST, u32_of(cell_count)?);
-            put_u32(
-                &mut wrec,
-                window_rec::CELL_COUNT,
-                u32_of(cells.len() as u64)?,
-            );
-            windows.extend_from_slice(&wrec);
-            for &c in cells {
-                push_cell(&mut pool, c);
-            }
-            cell_count += cells.len() as u64;
-        }
-        window_count += f.windows.len() as u64;
-        if f.verified() && f.t_end > max_t_end {
-            max_t_end = f.t_end;
-        }
-    }
-    let window_count = u32::try_from(window_count).map_err(|_| EncodeError::TooLarge)?;
-    let cell_count = u32::try_from(cell_count).map_err(|_| EncodeError::TooLarge)?;
-    debug_assert_eq!(pool.len(), cell_count as usize * CELL_RECORD_LEN);
-
-    let mut h = vec![0u8; header::LEN];
-    put_u32(&mut h, header::ROWS, rows);
-    put_u32(&mut h, header::COLS, cols);
-    put_u32(&mut h, header::FLIGHT_COUNT, n as u32);
-    put_u32(&mut h, header::WINDOW_COUNT, window_count);
-    put_u32(&mut h, header::CELL_COUNT, cell_count);
-    put_f64(&mut h, header::CELL_SIZE, geometry.cell_size);
-    put_f64(&mut h, header::ALTITUDE, geometry.altitude);
-    put_f64(&mut h, header::RADIUS, geometry.radius);
-    put_f64(&mut h, header::GUARD_XY, geometry.guard_xy);
-    put_f64(&mut h, header::GUARD_Z, geometry.guard_z);
-    put_f64(&mut h, header::GUARD_V, geometry.guard_v);
-    put_f64(&mut h, header::GUARD_ATT, geometry.guard_att);
-    put_f64(&mut h, header::GUARD_PSI, geometry.guard_psi);
-    put_f64(&mut h, header::Z_MIN, geometry.z_min);
-    put_f64(&mut h, header::Z_MAX, geometry.z_max);
-    put_f64(&mut h, header::SETTLE_MAX, geometry.settle_max);
-    put_f64(&mut h, header::MAX_T_END, max_t_end);
-
-    let sections: [(u32, &[u8]); format::SECTION_COUNT] = [
-        (section::HEADER, &h),
-        (section::FLIGHTS, &recs),
-        (section::WINDOWS, &windows),
-        (section::CELLS, &pool),
-        (section::NAME, name.as_bytes()),
-        (section::PROVENANCE, provenance),
-        (section::ARCHIVE, archive),
-    ];
-    let total: usize = format::DIRECTORY_END
-        + sections
-            .iter()
-            .map(|(_, s)| format::align_up(s.len()))
-            .sum::<usize>();
-    let mut out = Vec::with_capacity(total);
-    out.resize(format::DIRECTORY_END, 0);
-    out[format::OFF_MAGIC..format::OFF_MAGIC + 8].copy_from_slice(&format::MAGIC);
-    put_u32(&mut out, format::OFF_VERSION, format::FORMAT_VERSION);
-    put_u32(&mut out, format::OFF_ENDIAN, format::ENDIAN_MARKER);
-    put_u32(
-        &mut out,
-        format::OFF_SECTION_COUNT,
-        format::SECTION_COUNT as u32,
-    );
-    put_u32(&mut out, format::OFF_FLAGS, 0);
-    for (s, (id, bytes)) in sections.iter().enumerate() {
-        let offset = format::align_up(out.len());
-        out.resize(offset, 0);
-        let e = format::PREAMBLE_LEN + s * format::DIR_ENTRY_LEN;
-        put_u32(&mut out, e, *id);
-        put_u64(&mut out, e + 8, offset as u64);
-        put_u64(&mut out, e + 16, bytes.len() as u64);
-        out.extend_from_slice(bytes);
-    }
-    let len = format::align_up(out.len());
-    out.resize(len, 0);
-    put_u64(&mut out, format::OFF_FILE_LEN, len as u64);
-    let hash = content_hash(&out);
-    out[format::HASH_OFFSET..format::HASH_OFFSET + format::HASH_LEN].copy_from_slice(&hash);
-
-    // The runtime is the judge.
-    Table::from_bytes_verified(&out)?;
-    Ok(out)
+    let raw = flights
+        .iter()
+        .map(|f| {
+            let (dr, dc) = (f.d[0], f.d[1]);
+            let windows = f
+                .windows
+                .iter()
+                .map(|w| {
+                    let cells = w
+                        .cells
+                        .iter()
+                        .map(|c| match (i16::try_from(c[0]), i16::try_from(c[1])) {
+                            (Ok(r), Ok(k)) => Ok((r, k)),
+                            _ => Err(EncodeError::CellRange(dr, dc, c[0], c[1])),
+                        })
+                        .collect::<Result<Vec<_>, _>>()?;
+                    Ok(RawWindow {
+                        t0: w.t0,
+                        t1: w.t1,
+                        cells,
+                    })
+                })
+                .collect::<Result<Vec<_>, EncodeError>>()?;
+            Ok(RawFlight {
+                d: (dr, dc),
+                status: flight_status(f.status),
+                duration: f.duration,
+                t_end: f.t_end,
+                windows,
+            })
+        })
+        .collect::<Result<Vec<_>, EncodeError>>()?;
+    writer::encode(name, geometry, &raw, provenance, archive).map_err(|e| match e {
+        WriteError::Name => EncodeError::Name(name.to_owned()),
+        WriteError::Geometry(p) => EncodeError::Geometry(p),
+        WriteError::Outside(r, c) => EncodeError::Outside(r, c),
+        WriteError::Duplicate(r, c) => EncodeError::Duplicate(r, c),
+        WriteError::Missing(r, c) => EncodeError::Missing(r, c),
+        WriteError::TooLarge => EncodeError::TooLarge,
+        WriteError::Rejected(e) => EncodeError::Rejected(e),
+    })
 }
 
 /// The file name of a table: `<name>-<first 16 hex digits of its hash>.shield`.

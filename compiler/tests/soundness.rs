@@ -9,6 +9,8 @@
 //! actually overlaps is listed in the footprint window covering that instant,
 //! and that the final state lies in `Grd(d)` at `t*`.
 
+#![allow(clippy::needless_range_loop)] // parallel arrays indexed by state component
+
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;

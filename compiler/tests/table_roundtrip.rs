@@ -140,6 +140,12 @@ fn fields_round_trip() {
             }
             let u: Vec<(i32, i32)> = v.union_cells().iter().collect();
             assert_eq!(u, union.iter().copied().collect::<Vec<_>>());
+            for span in v.union_cells().spans() {
+                let holds = |w: &Window| w.cells.iter().any(|c| (c[0], c[1]) == span.d);
+                let first = f.windows.iter().position(holds).unwrap() as u32;
+                let last = f.windows.iter().rposition(holds).unwrap() as u32;
+                assert_eq!((span.first_window, span.last_window), (first, last));
+            }
             let b = v.bbox();
             if let (Some(min_r), Some(max_r)) = (
                 union.iter().map(|c| c.0).min(),

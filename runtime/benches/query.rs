@@ -14,18 +14,17 @@
 //! against the machine's memory floor; these benchmarks are for comparing
 //! runtime changes.
 //!
-//! The table builder below mirrors `tables/FORMAT.md` with the runtime's own
-//! constants (a copy of the runtime tests' helper, so that the bench does
-//! not depend on the compiler or on the tests' files).
+//! The synthetic tables are laid out by the runtime's own encoder
+//! (`forshield_runtime::writer`, feature `std`, enabled for benches by the
+//! crate's self dev-dependency), so the bench does not depend on the
+//! compiler and never drifts from the format.
 
 use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use forshield_runtime::hash::content_hash;
-use forshield_runtime::table::{
-    self, displacement_at, flight_count_for, flight_rec, header, section, window_rec, Geometry,
-};
-use forshield_runtime::{EnvModel, Obs, Phase, Scratch, Shield, Table, Tank};
+use forshield_runtime::table::{displacement_at, flight_count_for, Geometry};
+use forshield_runtime::writer::{self, RawFlight, RawWindow};
+use forshield_runtime::{EnvModel, FlightStatus, Obs, Phase, Scratch, Shield, Table, Tank};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -114,130 +113,27 @@ fn line_flight(d: (i32, i32)) -> TFlight {
     }
 }
 
-fn put_u32(b: &mut [u8], at: usize, v: u32) {
-    b[at..at + 4].copy_from_slice(&v.to_le_bytes());
-}
-fn put_u64(b: &mut [u8], at: usize, v: u64) {
-    b[at..at + 8].copy_from_slice(&v.to_le_bytes());
-}
-fn put_i16(b: &mut [u8], at: usize, v: i16) {
-    b[at..at + 2].copy_from_slice(&v.to_le_bytes());
-}
-fn put_f64(b: &mut [u8], at: usize, v: f64) {
-    b[at..at + 8].copy_from_slice(&v.to_le_bytes());
-}
-
-/// Lays out a table of verified flights, in displacement-index order.
+/// Lays out a table of verified flights with the runtime's encoder.
 fn build(name: &str, g: &Geometry, flights: &[TFlight]) -> Vec<u8> {
-    let mut fl = vec![0u8; flights.len() * flight_rec::LEN];
-    let mut wins: Vec<u8> = Vec::new();
-    let mut cells: Vec<u8> = Vec::new();
-    let (mut wcount, mut ccount) = (0u32, 0u32);
-    let mut max_t_end = 0.0f64;
-    let push_cell = |cells: &mut Vec<u8>, c: (i16, i16)| {
-        cells.extend_from_slice(&c.0.to_le_bytes());
-        cells.extend_from_slice(&c.1.to_le_bytes());
-    };
-    for (i, f) in flights.iter().enumerate() {
-        let mut union: Vec<(i16, i16)> = f
-            .windows
-            .iter()
-            .flat_map(|w| w.cells.iter().copied())
-            .collect();
-        union.sort();
-        union.dedup();
-        let r = &mut fl[i * flight_rec::LEN..(i + 1) * flight_rec::LEN];
-        put_i16(r, flight_rec::DR, f.d.0 as i16);
-        put_i16(r, flight_rec::DC, f.d.1 as i16);
-        put_u32(r, flight_rec::STATUS, table::STATUS_VERIFIED);
-        put_f64(r, flight_rec::DURATION, f.duration);
-        put_f64(r, flight_rec::T_END, f.t_end);
-        put_u32(r, flight_rec::WINDOW_FIRST, wcount);
-        put_u32(r, flight_rec::WINDOW_COUNT, f.windows.len() as u32);
-        put_u32(r, flight_rec::UNION_FIRST, ccount);
-        put_u32(r, flight_rec::UNION_COUNT, union.len() as u32);
-        put_i16(
-            r,
-            flight_rec::BBOX_DR_MIN,
-            union.iter().map(|c| c.0).min().unwrap_or(0),
-        );
-        put_i16(
-            r,
-            flight_rec::BBOX_DR_MAX,
-            union.iter().map(|c| c.0).max().unwrap_or(0),
-        );
-        put_i16(
-            r,
-            flight_rec::BBOX_DC_MIN,
-            union.iter().map(|c| c.1).min().unwrap_or(0),
-        );
-        put_i16(
-            r,
-            flight_rec::BBOX_DC_MAX,
-            union.iter().map(|c| c.1).max().unwrap_or(0),
-        );
-        for &c in &union {
-            push_cell(&mut cells, c);
-        }
-        ccount += union.len() as u32;
-        for w in &f.windows {
-            let mut rec = [0u8; window_rec::LEN];
-            put_f64(&mut rec, window_rec::T0, w.t0);
-            put_f64(&mut rec, window_rec::T1, w.t1);
-            put_u32(&mut rec, window_rec::CELL_FIRST, ccount);
-            put_u32(&mut rec, window_rec::CELL_COUNT, w.cells.len() as u32);
-            wins.extend_from_slice(&rec);
-            for &c in &w.cells {
-                push_cell(&mut cells, c);
-            }
-            ccount += w.cells.len() as u32;
-        }
-        wcount += f.windows.len() as u32;
-        max_t_end = max_t_end.max(f.t_end);
-    }
-    let mut h = vec![0u8; header::LEN];
-    put_u32(&mut h, header::ROWS, g.rows);
-    put_u32(&mut h, header::COLS, g.cols);
-    put_u32(&mut h, header::FLIGHT_COUNT, flights.len() as u32);
-    put_u32(&mut h, header::WINDOW_COUNT, wcount);
-    put_u32(&mut h, header::CELL_COUNT, ccount);
-    put_f64(&mut h, header::CELL_SIZE, g.cell_size);
-    put_f64(&mut h, header::ALTITUDE, g.altitude);
-    put_f64(&mut h, header::RADIUS, g.radius);
-    put_f64(&mut h, header::GUARD_XY, g.guard_xy);
-    put_f64(&mut h, header::GUARD_Z, g.guard_z);
-    put_f64(&mut h, header::GUARD_V, g.guard_v);
-    put_f64(&mut h, header::GUARD_ATT, g.guard_att);
-    put_f64(&mut h, header::GUARD_PSI, g.guard_psi);
-    put_f64(&mut h, header::Z_MIN, g.z_min);
-    put_f64(&mut h, header::Z_MAX, g.z_max);
-    put_f64(&mut h, header::SETTLE_MAX, g.settle_max);
-    put_f64(&mut h, header::MAX_T_END, max_t_end);
-    let secs: [&[u8]; 7] = [&h, &fl, &wins, &cells, name.as_bytes(), b"", b""];
-    let mut out = vec![0u8; table::DIRECTORY_END];
-    out[..8].copy_from_slice(&table::MAGIC);
-    put_u32(&mut out, table::OFF_VERSION, table::FORMAT_VERSION);
-    put_u32(&mut out, table::OFF_ENDIAN, table::ENDIAN_MARKER);
-    put_u32(
-        &mut out,
-        table::OFF_SECTION_COUNT,
-        table::SECTION_COUNT as u32,
-    );
-    for (s, bytes) in secs.iter().enumerate() {
-        let off = table::align_up(out.len());
-        out.resize(off, 0);
-        let e = table::PREAMBLE_LEN + s * table::DIR_ENTRY_LEN;
-        put_u32(&mut out, e, section::ALL[s]);
-        put_u64(&mut out, e + 8, off as u64);
-        put_u64(&mut out, e + 16, bytes.len() as u64);
-        out.extend_from_slice(bytes);
-    }
-    let len = table::align_up(out.len());
-    out.resize(len, 0);
-    put_u64(&mut out, table::OFF_FILE_LEN, len as u64);
-    let hash = content_hash(&out);
-    out[table::HASH_OFFSET..table::HASH_OFFSET + table::HASH_LEN].copy_from_slice(&hash);
-    out
+    let raw: Vec<RawFlight> = flights
+        .iter()
+        .map(|f| RawFlight {
+            d: f.d,
+            status: FlightStatus::Verified,
+            duration: f.duration,
+            t_end: f.t_end,
+            windows: f
+                .windows
+                .iter()
+                .map(|w| RawWindow {
+                    t0: w.t0,
+                    t1: w.t1,
+                    cells: w.cells.clone(),
+                })
+                .collect(),
+        })
+        .collect();
+    writer::encode(name, g, &raw, b"", b"").expect("synthetic table encodes")
 }
 
 fn synthetic_table(rows: u32, cols: u32) -> Vec<u8> {

@@ -378,9 +378,9 @@ pub fn en(
 }
 
 /// `En` on inputs already checked: `src.len() == dst.len() == rows * cols`,
-/// codes valid. Returns whether `src` holds any fire; when it holds none,
-/// `dst == src` (a fixed point). Never panics for any input of matching
-/// lengths.
+/// codes valid (1..=8). Returns whether `src` holds any fire; when it holds
+/// none, `dst == src` (a fixed point). Never panics for any input of matching
+/// lengths (invalid codes give an unspecified grid).
 pub(crate) fn en_raw(
     model: &EnvModel<'_>,
     rows: usize,
@@ -389,58 +389,170 @@ pub(crate) fn en_raw(
     dst: &mut [u8],
 ) -> bool {
     // Pass A: every FIRE/UNLIT cell becomes UNLIT, 6..=8 stay (codes are
-    // ordered so that this is `max(code, UNLIT)`).
+    // ordered so that this is `max(code, UNLIT)`; the loop vectorises).
     for (d, &s) in dst.iter_mut().zip(src) {
         *d = s.max(UNLIT);
     }
-    let side = model.side as usize;
-    let k = side / 2;
-    let kernel = model.kernel;
-    let divisor = model.divisor as u64;
+    // Built on the first fire only: a grid without fire costs two passes.
+    let mut taps: Option<Option<Taps>> = None;
     let mut any_fire = false;
     // Pass B: only cells a fire can reach may end up burning. For each fire,
     // visit the cells its non-zero kernel weights reach and evaluate them.
     // A cell evaluated to UNLIT may be evaluated again by another fire, which
-    // gives the same value.
-    for r in 0..rows {
-        for c in 0..cols {
-            let s = src[r * cols + c];
-            if s.wrapping_sub(1) >= FIRE4 {
-                continue;
-            }
+    // gives the same value. Fires are found eight codes at a time (SWAR): for
+    // a code x in 1..=8, x + 0x7B has its high bit clear exactly when x <= 4,
+    // and no carry crosses into the next byte; most words hold no fire.
+    const LANES: usize = 8;
+    let mut fire = |at: usize, dst: &mut [u8]| {
+        let (r, c) = (at / cols, at % cols);
+        match taps.get_or_insert_with(|| Taps::of(model)) {
+            Some(t) => t.scatter(rows, cols, src, dst, r, c),
+            None => scatter_dense(model, rows, cols, src, dst, r, c),
+        }
+    };
+    let words = src.chunks_exact(LANES);
+    let tail = words.remainder();
+    for (wi, word) in words.enumerate() {
+        let mut w = [0u8; LANES];
+        w.copy_from_slice(word);
+        let mut bits =
+            !u64::from_le_bytes(w).wrapping_add(0x7B7B_7B7B_7B7B_7B7B) & 0x8080_8080_8080_8080;
+        if bits == 0 {
+            continue;
+        }
+        any_fire = true;
+        while bits != 0 {
+            fire(wi * LANES + (bits.trailing_zeros() / 8) as usize, dst);
+            bits &= bits - 1;
+        }
+    }
+    let base = src.len() - tail.len();
+    for (o, &x) in tail.iter().enumerate() {
+        if x.wrapping_sub(1) < FIRE4 {
             any_fire = true;
-            // Target (i, j) reads (r, c) through weight K[a][b] when
-            // r = i + a - k and c = j + b - k.
-            for a in 0..side {
-                let Some(i) = (r + k).checked_sub(a) else {
-                    continue;
-                };
-                if i >= rows {
-                    continue;
-                }
-                for b in 0..side {
-                    if kernel[a * side + b] == 0 {
-                        continue;
-                    }
-                    let Some(j) = (c + k).checked_sub(b) else {
-                        continue;
-                    };
-                    if j >= cols {
-                        continue;
-                    }
-                    let t = i * cols + j;
-                    if dst[t] == UNLIT {
-                        dst[t] = evaluate(kernel, side, divisor, rows, cols, src, i, j);
-                    }
-                }
-            }
+            fire(base + o, dst);
         }
     }
     any_fire
 }
 
-/// The new state of cell `(i, j)`, which holds FIRE or UNLIT.
+/// The non-zero weights of a small kernel as `(da, db, w)` offsets from the
+/// centre, so that a fire touches only cells it can influence.
+struct Taps {
+    list: [(i16, i16, u32); Taps::MAX],
+    len: usize,
+    divisor: u64,
+}
+
+impl Taps {
+    const MAX: usize = 25;
+
+    fn of(model: &EnvModel<'_>) -> Option<Taps> {
+        let side = model.side as usize;
+        let k = (side / 2) as isize;
+        let mut t = Taps {
+            list: [(0, 0, 0); Taps::MAX],
+            len: 0,
+            divisor: model.divisor as u64,
+        };
+        for (i, &w) in model.kernel.iter().enumerate() {
+            if w == 0 {
+                continue;
+            }
+            let slot = t.list.get_mut(t.len)?;
+            // Offsets are at most MAX_KERNEL_SIDE / 2 and fit an i16.
+            let (da, db) = ((i / side) as isize - k, (i % side) as isize - k);
+            *slot = (i16::try_from(da).ok()?, i16::try_from(db).ok()?, w);
+            t.len += 1;
+        }
+        Some(t)
+    }
+
+    #[inline]
+    fn scatter(&self, rows: usize, cols: usize, src: &[u8], dst: &mut [u8], r: usize, c: usize) {
+        // Target (i, j) reads (r, c) through tap (da, db) when
+        // r = i + da and c = j + db.
+        let taps = &self.list[..self.len];
+        for &(da, db, _) in taps {
+            let (i, j) = (r as isize - da as isize, c as isize - db as isize);
+            if i < 0 || j < 0 || i >= rows as isize || j >= cols as isize {
+                continue;
+            }
+            let t = i as usize * cols + j as usize;
+            if dst[t] != UNLIT {
+                continue;
+            }
+            let mut v: u64 = 0;
+            for &(ea, eb, w) in taps {
+                let (y, x) = (i + ea as isize, j + eb as isize);
+                if y < 0 || x < 0 || y >= rows as isize || x >= cols as isize {
+                    continue;
+                }
+                let s = src[y as usize * cols + x as usize];
+                v += w as u64 * if s <= FIRE4 { s as u64 } else { 0 };
+            }
+            dst[t] = level(v, self.divisor);
+        }
+    }
+}
+
+/// `FIRE(min(v / divisor, 4))`, or UNLIT for 0, without a division.
 #[inline]
+fn level(v: u64, divisor: u64) -> u8 {
+    let n = (v >= divisor) as u8
+        + (v >= 2 * divisor) as u8
+        + (v >= 3 * divisor) as u8
+        + (v >= 4 * divisor) as u8;
+    if n >= 1 {
+        n
+    } else {
+        UNLIT
+    }
+}
+
+/// Scatter of one fire for kernels with more than [`Taps::MAX`] non-zero
+/// weights.
+fn scatter_dense(
+    model: &EnvModel<'_>,
+    rows: usize,
+    cols: usize,
+    src: &[u8],
+    dst: &mut [u8],
+    r: usize,
+    c: usize,
+) {
+    let side = model.side as usize;
+    let k = side / 2;
+    let kernel = model.kernel;
+    let divisor = model.divisor as u64;
+    // Target (i, j) reads (r, c) through weight K[a][b] when
+    // r = i + a - k and c = j + b - k.
+    for a in 0..side {
+        let Some(i) = (r + k).checked_sub(a) else {
+            continue;
+        };
+        if i >= rows {
+            continue;
+        }
+        for b in 0..side {
+            if kernel[a * side + b] == 0 {
+                continue;
+            }
+            let Some(j) = (c + k).checked_sub(b) else {
+                continue;
+            };
+            if j >= cols {
+                continue;
+            }
+            let t = i * cols + j;
+            if dst[t] == UNLIT {
+                dst[t] = evaluate(kernel, side, divisor, rows, cols, src, i, j);
+            }
+        }
+    }
+}
+
+/// The new state of cell `(i, j)`, which holds FIRE or UNLIT.
 #[allow(clippy::too_many_arguments)]
 fn evaluate(
     kernel: &[u32],
@@ -468,12 +580,7 @@ fn evaluate(
             v += w as u64 * burn as u64;
         }
     }
-    let n = v / divisor;
-    if n >= 1 {
-        n.min(4) as u8
-    } else {
-        UNLIT
-    }
+    level(v, divisor)
 }
 
 /// The agent–environment update `AE` when the drone reaches `cell`:

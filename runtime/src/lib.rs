@@ -24,7 +24,9 @@
 //! - [`table`]: the wire format, its validating reader and lookups;
 //! - [`shield`]: the query, verdicts and scratch memory;
 //! - [`hash`]: the content hash;
-//! - `file` (feature `std`): [`file::TableFile`], a table opened from disk.
+//! - `file` (feature `std`): `file::TableFile`, a table opened from disk;
+//! - `writer` (feature `std`): `writer::encode`, the one encoder of the
+//!   format (the compiler's writer, tests and benches all use it).
 
 #![no_std]
 #![deny(unsafe_code)]
@@ -39,6 +41,8 @@ pub mod table;
 
 #[cfg(feature = "std")]
 pub mod file;
+#[cfg(feature = "std")]
+pub mod writer;
 
 pub use env::{ae, en, CellState, EnvError, EnvModel, Tank};
 pub use shield::{check, safe_goals, Obs, Phase, QueryError, Reason, Scratch, Shield, Verdict};

@@ -15,7 +15,11 @@
 //!   the flight's precomputed union of cells (its bounding box for the
 //!   geofence in four comparisons, its cells against every epoch the whole
 //!   flight spans); it may only answer "safe". Anything else goes to the exact
-//!   per-window check, which alone decides "unsafe" and names the reason.
+//!   check, which alone decides "unsafe" and names the reason: it looks only
+//!   at the union cells that are outside the grid or unsafe in some spanned
+//!   epoch, only within their stored window span, finds the first failing
+//!   window, and reads the reason off that window's literal check (a static
+//!   obstacle costs one window, not a scan of all of them).
 //!   [`safe_goals`] propagates once for all goals and summarises every cell by
 //!   the first epoch at which it is unsafe, so each goal's fast path is one
 //!   comparison per union cell.
@@ -512,9 +516,7 @@ impl<'t, 'm> Shield<'t, 'm> {
                 return Ok(Verdict::Safe);
             }
         }
-        exact(
-            &flight, start, rows, cols, obs.phase, period, inside, &mut prop,
-        )
+        exact(&flight, start, rows, cols, obs.phase, period, &mut prop)
     }
 
     /// The safe-goal mask for one `(o, se)`: `mask[r * cols + c]` is whether
@@ -559,10 +561,7 @@ impl<'t, 'm> Shield<'t, 'm> {
                     let hi = epoch_span(obs.phase, period, 0.0, flight.t_end()).1;
                     fast_summary(&flight, start, cols, hi, prop.summary)
                 };
-                fast || exact(
-                    &flight, start, rows, cols, obs.phase, period, inside, &mut prop,
-                )?
-                .is_safe()
+                fast || exact(&flight, start, rows, cols, obs.phase, period, &mut prop)?.is_safe()
             };
             *slot = safe;
             count += safe as usize;
@@ -626,7 +625,17 @@ fn fast_summary(
     })
 }
 
-/// The exact per-window check: the only place that answers "unsafe".
+/// The exact check: the only place that answers "unsafe".
+///
+/// A window fails if one of its cells is outside the grid or unsafe in an
+/// epoch the window spans; such a cell is in the union, and is outside the
+/// grid or unsafe in some epoch the whole flight spans. So only those union
+/// cells ("candidates") need looking at, and only in the windows of their
+/// span (`first_window..=last_window`, stored in the table). The earliest
+/// failing window over all candidates is the first failing window; the
+/// literal check of the windows from there on gives the reason exactly as a
+/// scan of every window would. For a static obstacle the candidate's first
+/// window already fails, so this is O(union) instead of O(windows).
 #[allow(clippy::too_many_arguments)]
 fn exact(
     flight: &FlightView<'_>,
@@ -635,22 +644,72 @@ fn exact(
     cols: u32,
     phase: Phase,
     period: f64,
-    inside: bool,
     prop: &mut Prop<'_>,
 ) -> Result<Verdict, QueryError> {
-    for w in 0..flight.window_count() {
+    let window_count = flight.window_count();
+    let hi_flight = epoch_span(phase, period, 0.0, flight.t_end()).1;
+    prop.ensure(hi_flight)?;
+    let top = hi_flight.min(prop.last);
+    let model = prop.model;
+    let mut best = window_count;
+    for u in flight.union_cells().spans() {
+        if u.first_window >= best {
+            continue;
+        }
+        let (r, c) = (start.0 + u.d.0, start.1 + u.d.1);
+        if r < 0 || c < 0 || r >= rows as i32 || c >= cols as i32 {
+            best = u.first_window;
+            continue;
+        }
+        let index = r as usize * cols as usize + c as usize;
+        if !(0..=top).any(|n| model.is_unsafe_code(prop.epoch(n)[index])) {
+            continue;
+        }
+        for j in u.first_window..=u.last_window.min(best - 1) {
+            let Some(window) = flight.window(j) else {
+                break;
+            };
+            if !window.cells().contains(u.d) {
+                continue;
+            }
+            let (lo, hi) = epoch_span(phase, period, window.t0(), window.t1());
+            let end = hi.min(lo.max(prop.last));
+            if (lo..=end).any(|n| model.is_unsafe_code(prop.epoch(n)[index])) {
+                best = j;
+                break;
+            }
+        }
+    }
+    if best == window_count {
+        return Ok(Verdict::Safe);
+    }
+    literal(flight, best, start, rows, cols, phase, period, prop)
+}
+
+/// The literal per-window check from window `from` on: every window in time
+/// order, geofence first, then every cell in order, every epoch in order.
+#[allow(clippy::too_many_arguments)]
+fn literal(
+    flight: &FlightView<'_>,
+    from: u32,
+    start: (i32, i32),
+    rows: u32,
+    cols: u32,
+    phase: Phase,
+    period: f64,
+    prop: &mut Prop<'_>,
+) -> Result<Verdict, QueryError> {
+    for w in from..flight.window_count() {
         let Some(window) = flight.window(w) else {
             break;
         };
         let cells = window.cells();
-        if !inside {
-            let out = cells.iter().any(|(dr, dc)| {
-                let (r, c) = (start.0 + dr, start.1 + dc);
-                r < 0 || c < 0 || r >= rows as i32 || c >= cols as i32
-            });
-            if out {
-                return Ok(Verdict::Unsafe(Reason::Geofence { window: w }));
-            }
+        let out = cells.iter().any(|(dr, dc)| {
+            let (r, c) = (start.0 + dr, start.1 + dc);
+            r < 0 || c < 0 || r >= rows as i32 || c >= cols as i32
+        });
+        if out {
+            return Ok(Verdict::Unsafe(Reason::Geofence { window: w }));
         }
         let (lo, hi) = epoch_span(phase, period, window.t0(), window.t1());
         prop.ensure(hi)?;

@@ -58,14 +58,17 @@ pub mod section {
     pub const FLIGHTS: u32 = 2;
     pub const WINDOWS: u32 = 3;
     pub const CELLS: u32 = 4;
-    pub const NAME: u32 = 5;
-    pub const PROVENANCE: u32 = 6;
-    pub const ARCHIVE: u32 = 7;
+    pub const UNION: u32 = 5;
+    pub const NAME: u32 = 6;
+    pub const PROVENANCE: u32 = 7;
+    pub const ARCHIVE: u32 = 8;
     /// All sections, in directory and file order.
-    pub const ALL: [u32; 7] = [HEADER, FLIGHTS, WINDOWS, CELLS, NAME, PROVENANCE, ARCHIVE];
+    pub const ALL: [u32; 8] = [
+        HEADER, FLIGHTS, WINDOWS, CELLS, UNION, NAME, PROVENANCE, ARCHIVE,
+    ];
 }
 /// Number of sections in a version-1 file.
-pub const SECTION_COUNT: usize = 7;
+pub const SECTION_COUNT: usize = 8;
 /// End of the directory, where the first section starts (already 8-aligned).
 pub const DIRECTORY_END: usize = PREAMBLE_LEN + SECTION_COUNT * DIR_ENTRY_LEN;
 
@@ -76,7 +79,7 @@ pub mod header {
     pub const FLIGHT_COUNT: usize = 8;
     pub const WINDOW_COUNT: usize = 12;
     pub const CELL_COUNT: usize = 16;
-    pub const RESERVED: usize = 20;
+    pub const UNION_COUNT: usize = 20;
     pub const CELL_SIZE: usize = 24;
     pub const ALTITUDE: usize = 32;
     pub const RADIUS: usize = 40;
@@ -124,6 +127,17 @@ pub mod window_rec {
 
 /// Cell record: `dr: i16, dc: i16`.
 pub const CELL_RECORD_LEN: usize = 4;
+
+/// Union record: one cell of a flight's union of window cells, with the
+/// first and last window (indices within the flight) that contain it.
+pub mod union_rec {
+    pub const DR: usize = 0;
+    pub const DC: usize = 2;
+    pub const FIRST_WINDOW: usize = 4;
+    pub const LAST_WINDOW: usize = 8;
+    /// Record length.
+    pub const LEN: usize = 12;
+}
 
 /// Largest number of rows or columns.
 pub const MAX_DIM: u32 = 256;
@@ -443,6 +457,7 @@ pub(crate) struct Layout {
     flight_count: u32,
     window_count: u32,
     cell_count: u32,
+    union_count: u32,
     max_t_end: f64,
 }
 
@@ -454,12 +469,14 @@ pub struct Table<'a> {
     flights: &'a [u8],
     windows: &'a [u8],
     cells: &'a [u8],
+    unions: &'a [u8],
     name: &'a str,
     provenance: &'a [u8],
     archive: &'a [u8],
     flight_count: u32,
     window_count: u32,
     cell_count: u32,
+    union_count: u32,
     max_t_end: f64,
 }
 
@@ -502,12 +519,14 @@ impl<'a> Table<'a> {
             flights: sec(1),
             windows: sec(2),
             cells: sec(3),
-            name: core::str::from_utf8(sec(4)).unwrap_or(""),
-            provenance: sec(5),
-            archive: sec(6),
+            unions: sec(4),
+            name: core::str::from_utf8(sec(5)).unwrap_or(""),
+            provenance: sec(6),
+            archive: sec(7),
             flight_count: layout.flight_count,
             window_count: layout.window_count,
             cell_count: layout.cell_count,
+            union_count: layout.union_count,
             max_t_end: layout.max_t_end,
         }
     }
@@ -569,8 +588,13 @@ impl<'a> Table<'a> {
     pub fn window_count(&self) -> usize {
         self.window_count as usize
     }
+    /// Number of window cell records (all flights).
     pub fn cell_count(&self) -> usize {
         self.cell_count as usize
+    }
+    /// Number of union records (all flights).
+    pub fn union_count(&self) -> usize {
+        self.union_count as usize
     }
     /// Opaque provenance bytes (the compiler's bincode of the spec after
     /// defaults and the compiler version).
@@ -606,6 +630,7 @@ impl<'a> Table<'a> {
             rec: &self.flights[at..at + flight_rec::LEN],
             windows: self.windows,
             cells: self.cells,
+            unions: self.unions,
             index: index as u32,
         })
     }
@@ -623,6 +648,7 @@ pub struct FlightView<'a> {
     rec: &'a [u8],
     windows: &'a [u8],
     cells: &'a [u8],
+    unions: &'a [u8],
     index: u32,
 }
 
@@ -683,13 +709,14 @@ impl<'a> FlightView<'a> {
         let f = *self;
         (0..self.window_count()).filter_map(move |i| f.window(i))
     }
-    /// The union of all windows' cells (sorted, unique).
+    /// The union of all windows' cells (sorted, unique), each with the
+    /// first and last window containing it.
     #[inline]
-    pub fn union_cells(&self) -> Cells<'a> {
+    pub fn union_cells(&self) -> UnionCells<'a> {
         let first = rd_u32(self.rec, flight_rec::UNION_FIRST) as usize;
         let count = rd_u32(self.rec, flight_rec::UNION_COUNT) as usize;
-        Cells {
-            bytes: &self.cells[first * CELL_RECORD_LEN..(first + count) * CELL_RECORD_LEN],
+        UnionCells {
+            bytes: &self.unions[first * union_rec::LEN..(first + count) * union_rec::LEN],
         }
     }
     /// Bounding box of the union (all zero if the union is empty).
@@ -760,6 +787,17 @@ impl<'a> Cells<'a> {
     }
 }
 
+impl Cells<'_> {
+    /// Whether the run holds `(dr, dc)` (binary search: runs are sorted).
+    #[inline]
+    pub fn contains(&self, d: (i32, i32)) -> bool {
+        match (i16::try_from(d.0), i16::try_from(d.1)) {
+            (Ok(r), Ok(c)) => run_contains(self.bytes, (r, c)),
+            _ => false,
+        }
+    }
+}
+
 impl<'a> IntoIterator for Cells<'a> {
     type Item = (i32, i32);
     type IntoIter = CellIter<'a>;
@@ -791,36 +829,89 @@ impl Iterator for CellIter<'_> {
 
 impl ExactSizeIterator for CellIter<'_> {}
 
+/// One cell of a flight's union of window cells.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct UnionCell {
+    /// `(dr, dc)` from the start cell.
+    pub d: (i32, i32),
+    /// The first window (index within the flight) whose cells include it.
+    pub first_window: u32,
+    /// The last window whose cells include it.
+    pub last_window: u32,
+}
+
+/// A flight's union records, sorted by `(dr, dc)`.
+#[derive(Clone, Copy, Debug)]
+pub struct UnionCells<'a> {
+    bytes: &'a [u8],
+}
+
+impl<'a> UnionCells<'a> {
+    pub fn len(&self) -> usize {
+        self.bytes.len() / union_rec::LEN
+    }
+    pub fn is_empty(&self) -> bool {
+        self.bytes.is_empty()
+    }
+    /// The cells `(dr, dc)`.
+    #[inline]
+    pub fn iter(&self) -> impl Iterator<Item = (i32, i32)> + 'a {
+        self.bytes.chunks_exact(union_rec::LEN).map(|r| {
+            (
+                i16::from_le_bytes([r[0], r[1]]) as i32,
+                i16::from_le_bytes([r[2], r[3]]) as i32,
+            )
+        })
+    }
+    /// The cells with their window spans.
+    #[inline]
+    pub fn spans(&self) -> impl Iterator<Item = UnionCell> + 'a {
+        self.bytes.chunks_exact(union_rec::LEN).map(|r| UnionCell {
+            d: (
+                i16::from_le_bytes([r[0], r[1]]) as i32,
+                i16::from_le_bytes([r[2], r[3]]) as i32,
+            ),
+            first_window: u32::from_le_bytes([r[4], r[5], r[6], r[7]]),
+            last_window: u32::from_le_bytes([r[8], r[9], r[10], r[11]]),
+        })
+    }
+}
+
 // ---------------------------------------------------------------------------
 // Validation
 // ---------------------------------------------------------------------------
 
+/// The `(dr, dc)` key of record `i` of a run of records of `stride` bytes
+/// that start with `dr: i16, dc: i16`.
 #[inline]
-fn cell_key(b: &[u8], i: usize) -> (i16, i16) {
-    (
-        rd_i16(b, i * CELL_RECORD_LEN),
-        rd_i16(b, i * CELL_RECORD_LEN + 2),
-    )
+fn key_at(run: &[u8], stride: usize, i: usize) -> (i16, i16) {
+    (rd_i16(run, i * stride), rd_i16(run, i * stride + 2))
 }
 
-/// Whether the cell run is strictly increasing in `(dr, dc)` order.
-fn strictly_sorted(run: &[u8]) -> bool {
-    let n = run.len() / CELL_RECORD_LEN;
-    (1..n).all(|i| cell_key(run, i - 1) < cell_key(run, i))
+/// Whether the run is strictly increasing in `(dr, dc)` order.
+fn strictly_sorted(run: &[u8], stride: usize) -> bool {
+    let n = run.len() / stride;
+    (1..n).all(|i| key_at(run, stride, i - 1) < key_at(run, stride, i))
 }
 
-/// Binary search of `key` in a strictly sorted cell run.
-fn run_contains(run: &[u8], key: (i16, i16)) -> bool {
-    let (mut lo, mut hi) = (0usize, run.len() / CELL_RECORD_LEN);
+/// Binary search of `key` in a strictly sorted run.
+#[inline]
+fn find(run: &[u8], stride: usize, key: (i16, i16)) -> Option<usize> {
+    let (mut lo, mut hi) = (0usize, run.len() / stride);
     while lo < hi {
         let mid = lo + (hi - lo) / 2;
-        match cell_key(run, mid).cmp(&key) {
+        match key_at(run, stride, mid).cmp(&key) {
             core::cmp::Ordering::Less => lo = mid + 1,
             core::cmp::Ordering::Greater => hi = mid,
-            core::cmp::Ordering::Equal => return true,
+            core::cmp::Ordering::Equal => return Some(mid),
         }
     }
-    false
+    None
+}
+
+#[inline]
+fn run_contains(run: &[u8], key: (i16, i16)) -> bool {
+    find(run, CELL_RECORD_LEN, key).is_some()
 }
 
 fn validate(bytes: &[u8]) -> Result<Layout, TableError> {
@@ -950,9 +1041,7 @@ fn validate(bytes: &[u8]) -> Result<Layout, TableError> {
     let flight_count = rd_u32(h, header::FLIGHT_COUNT);
     let window_count = rd_u32(h, header::WINDOW_COUNT);
     let cell_count = rd_u32(h, header::CELL_COUNT);
-    if rd_u32(h, header::RESERVED) != 0 {
-        return Err(TableError::Reserved);
-    }
+    let union_count = rd_u32(h, header::UNION_COUNT);
     let stored_max_t_end = rd_f64(h, header::MAX_T_END);
     if flight_count as u64 != flight_count_for(geometry.rows, geometry.cols) {
         return Err(TableError::Header("flight count is not (2R-1)(2C-1)"));
@@ -971,17 +1060,19 @@ fn validate(bytes: &[u8]) -> Result<Layout, TableError> {
     check_len(1, section::FLIGHTS, flight_count, flight_rec::LEN)?;
     check_len(2, section::WINDOWS, window_count, window_rec::LEN)?;
     check_len(3, section::CELLS, cell_count, CELL_RECORD_LEN)?;
-    let name = sec(4);
-    if !valid_name(name) {
+    check_len(4, section::UNION, union_count, union_rec::LEN)?;
+    if !valid_name(sec(5)) {
         return Err(TableError::Name);
     }
 
-    // Flights, windows and cells, in their canonical order.
+    // Flights, windows, cells and unions, in their canonical order.
     let flights = sec(1);
     let windows = sec(2);
     let cells = sec(3);
+    let unions = sec(4);
     let mut wcursor: u64 = 0;
     let mut ccursor: u64 = 0;
+    let mut ucursor: u64 = 0;
     let mut max_t_end: f64 = 0.0;
     for i in 0..flight_count as usize {
         let index = i as u32;
@@ -1022,15 +1113,17 @@ fn validate(bytes: &[u8]) -> Result<Layout, TableError> {
         }
         let ufirst = rd_u32(rec, flight_rec::UNION_FIRST) as u64;
         let ucount = rd_u32(rec, flight_rec::UNION_COUNT) as u64;
-        if ufirst != ccursor {
-            return Err(ferr("union cell range is not at the cell cursor"));
+        if ufirst != ucursor {
+            return Err(ferr(
+                "union range is not contiguous with the previous flight's",
+            ));
         }
-        ccursor += ucount;
-        if ccursor > cell_count as u64 {
-            return Err(ferr("union cell range outside the cell pool"));
+        ucursor += ucount;
+        if ucursor > union_count as u64 {
+            return Err(ferr("union range outside the union section"));
         }
-        let union = &cells[ufirst as usize * CELL_RECORD_LEN..ccursor as usize * CELL_RECORD_LEN];
-        if !strictly_sorted(union) {
+        let union = &unions[ufirst as usize * union_rec::LEN..ucursor as usize * union_rec::LEN];
+        if !strictly_sorted(union, union_rec::LEN) {
             return Err(ferr("union cells not sorted and unique"));
         }
         let mut bbox = Bbox::default();
@@ -1041,13 +1134,20 @@ fn validate(bytes: &[u8]) -> Result<Layout, TableError> {
                 dc_min: i32::MAX,
                 dc_max: i32::MIN,
             };
-            for j in 0..ucount as usize {
-                let (r, c) = cell_key(union, j);
-                let (r, c) = (r as i32, c as i32);
-                bbox.dr_min = bbox.dr_min.min(r);
-                bbox.dr_max = bbox.dr_max.max(r);
-                bbox.dc_min = bbox.dc_min.min(c);
-                bbox.dc_max = bbox.dc_max.max(c);
+        }
+        for u in 0..ucount as usize {
+            let (r, c) = key_at(union, union_rec::LEN, u);
+            let (r, c) = (r as i32, c as i32);
+            bbox.dr_min = bbox.dr_min.min(r);
+            bbox.dr_max = bbox.dr_max.max(r);
+            bbox.dc_min = bbox.dc_min.min(c);
+            bbox.dc_max = bbox.dc_max.max(c);
+            let first = rd_u32(union, u * union_rec::LEN + union_rec::FIRST_WINDOW) as u64;
+            let last = rd_u32(union, u * union_rec::LEN + union_rec::LAST_WINDOW) as u64;
+            if !(first <= last && last < wcount) {
+                return Err(ferr(
+                    "union cell's window span outside the flight's windows",
+                ));
             }
         }
         let stored = Bbox {
@@ -1062,6 +1162,15 @@ fn validate(bytes: &[u8]) -> Result<Layout, TableError> {
         if verified && (wcount == 0 || ucount == 0) {
             return Err(ferr("verified flight without footprint"));
         }
+        // The cells of window j of this flight (after the loop below has
+        // checked its range).
+        let window_cells = |j: u64| {
+            let at = (wfirst + j) as usize * window_rec::LEN;
+            let w = &windows[at..at + window_rec::LEN];
+            let first = rd_u32(w, window_rec::CELL_FIRST) as usize;
+            let count = rd_u32(w, window_rec::CELL_COUNT) as usize;
+            &cells[first * CELL_RECORD_LEN..(first + count) * CELL_RECORD_LEN]
+        };
         let mut reach: f64 = 0.0;
         let mut prev_t0: f64 = 0.0;
         for j in 0..wcount as usize {
@@ -1095,12 +1204,16 @@ fn validate(bytes: &[u8]) -> Result<Layout, TableError> {
                 return Err(werr("cell range outside the cell pool"));
             }
             let run = &cells[cfirst as usize * CELL_RECORD_LEN..ccursor as usize * CELL_RECORD_LEN];
-            if !strictly_sorted(run) {
+            if !strictly_sorted(run, CELL_RECORD_LEN) {
                 return Err(werr("cells not sorted and unique"));
             }
             for k in 0..ccount as usize {
-                if !run_contains(union, cell_key(run, k)) {
-                    return Err(werr("cell missing from the flight's union"));
+                let u = find(union, union_rec::LEN, key_at(run, CELL_RECORD_LEN, k))
+                    .ok_or(werr("cell missing from the flight's union"))?;
+                let first = rd_u32(union, u * union_rec::LEN + union_rec::FIRST_WINDOW);
+                let last = rd_u32(union, u * union_rec::LEN + union_rec::LAST_WINDOW);
+                if !(first <= window && window <= last) {
+                    return Err(werr("cell's window lies outside its union span"));
                 }
             }
             if verified {
@@ -1115,6 +1228,18 @@ fn validate(bytes: &[u8]) -> Result<Layout, TableError> {
                 }
             }
             reach = reach.max(t1);
+        }
+        // Spans are exact: the first and last windows contain the cell (so
+        // the union is exactly the union of the windows' cells).
+        for u in 0..ucount as usize {
+            let key = key_at(union, union_rec::LEN, u);
+            let first = rd_u32(union, u * union_rec::LEN + union_rec::FIRST_WINDOW) as u64;
+            let last = rd_u32(union, u * union_rec::LEN + union_rec::LAST_WINDOW) as u64;
+            if !run_contains(window_cells(first), key) || !run_contains(window_cells(last), key) {
+                return Err(ferr(
+                    "union cell's span does not start and end at windows holding it",
+                ));
+            }
         }
         if verified {
             if reach != t_end {
@@ -1131,7 +1256,10 @@ fn validate(bytes: &[u8]) -> Result<Layout, TableError> {
     if ccursor != cell_count as u64 {
         return Err(TableError::Header("cell pool has unreferenced cells"));
     }
-    if !(stored_max_t_end == max_t_end) {
+    if ucursor != union_count as u64 {
+        return Err(TableError::Header("union section has unreferenced records"));
+    }
+    if stored_max_t_end != max_t_end {
         return Err(TableError::Header(
             "max_t_end is not the largest verified t_end",
         ));
@@ -1142,6 +1270,7 @@ fn validate(bytes: &[u8]) -> Result<Layout, TableError> {
         flight_count,
         window_count,
         cell_count,
+        union_count,
         max_t_end,
     })
 }

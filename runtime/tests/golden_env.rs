@@ -94,13 +94,49 @@ fn golden_arrival() {
 fn en_matches_literal_reference() {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     for case in 0..3000 {
-        let rows = rng.random_range(1..=9u32);
-        let cols = rng.random_range(1..=9u32);
+        let rows = rng.random_range(1..=20u32);
+        let cols = rng.random_range(1..=20u32);
         let m = common::random_model(&mut rng);
         let model =
             EnvModel::new(&m.kernel, m.side as u32, m.divisor, m.period, m.unsafe_mask).unwrap();
         let mut g = common::random_grid(&mut rng, (rows * cols) as usize);
         for _ in 0..4 {
+            let want = common::ref_en(&m, rows as usize, cols as usize, &g);
+            let mut got = vec![0u8; g.len()];
+            env::en(&model, rows, cols, &g, &mut got).unwrap();
+            assert_eq!(got, want, "case {case}");
+            g = got;
+        }
+    }
+}
+
+#[test]
+fn en_dense_kernels_match_literal_reference() {
+    // More than 25 non-zero weights: the dense scatter path.
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
+    for case in 0..300 {
+        let side = [7usize, 9][rng.random_range(0..2)];
+        let kernel: Vec<u32> = (0..side * side)
+            .map(|_| {
+                if rng.random_bool(0.8) {
+                    rng.random_range(1..=3)
+                } else {
+                    0
+                }
+            })
+            .collect();
+        assert!(kernel.iter().filter(|&&w| w != 0).count() > 25);
+        let m = common::RefModel {
+            kernel,
+            side,
+            divisor: rng.random_range(1..=60),
+            period: 1.0,
+            unsafe_mask: 1 << 7,
+        };
+        let model = EnvModel::new(&m.kernel, side as u32, m.divisor, 1.0, 1 << 7).unwrap();
+        let (rows, cols) = (rng.random_range(1..=12u32), rng.random_range(1..=12u32));
+        let mut g = common::random_grid(&mut rng, (rows * cols) as usize);
+        for _ in 0..3 {
             let want = common::ref_en(&m, rows as usize, cols as usize, &g);
             let mut got = vec![0u8; g.len()];
             env::en(&model, rows, cols, &g, &mut got).unwrap();

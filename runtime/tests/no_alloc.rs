@@ -58,7 +58,8 @@ fn queries_do_not_allocate() {
         let mut mask = vec![false; rc];
         let mut dst = vec![0u8; rc];
         let phases = [Phase::Unknown, Phase::Known(0.0), Phase::Known(0.7)];
-        let queries: Vec<(usize, usize, (u32, u32), (u32, u32), usize)> = (0..2000)
+        type Query = (usize, usize, (u32, u32), (u32, u32), usize);
+        let queries: Vec<Query> = (0..2000)
             .map(|_| {
                 (
                     rng.random_range(0..models.len()),

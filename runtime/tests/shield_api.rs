@@ -285,10 +285,10 @@ fn epoch_span_boundaries() {
     assert_eq!(epoch_span(Phase::Unknown, 20.0, 21.0, 39.0), (1, 2));
     // Rounding: (0.1 + 0.2) / 0.3 = 1.0000000000000002 in floats, truly 1:
     // epoch 0 must still be included.
-    assert!((0.1f64 + 0.2) / 0.3 > 1.0);
+    assert!((std::hint::black_box(0.1f64) + 0.2) / 0.3 > 1.0);
     assert_eq!(epoch_span(Phase::Known(0.1), 0.3, 0.2, 0.2).0, 0);
     // 0.7 / 0.1 = 6.999999999999999 in floats, truly 7: epoch 7 included.
-    assert!(0.7f64 / 0.1 < 7.0);
+    assert!(std::hint::black_box(0.7f64) / 0.1 < 7.0);
     assert_eq!(epoch_span(Phase::Known(0.0), 0.1, 0.0, 0.7).1, 7);
     assert_eq!(epoch_span(Phase::Unknown, 0.1, 0.0, 0.7).1, 8);
     // Known phase never exceeds the unknown-phase range.

@@ -4,6 +4,8 @@
 //! sizes with random synthetic footprints. Verdicts must agree exactly,
 //! reasons included.
 
+#![allow(clippy::needless_range_loop)]
+
 mod common;
 
 use common::{RefModel, TFlight};

@@ -1,0 +1,206 @@
+//! `forshield`: train, solve and run the thesis's experiments.
+
+use std::path::PathBuf;
+
+use clap::{Parser, Subcommand};
+use forshield_learner::safety::Method;
+use forshield_learner::solve::{Search, SolveOptions};
+use forshield_learner::train::{Config, TrainOptions};
+use forshield_learner::{experiment, solve, train, Error, World};
+
+#[derive(Parser)]
+#[command(
+    name = "forshield",
+    version,
+    about = "Shielded RL planner for the fire-fighting drone: train, solve, experiment"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Train an actor-critic planner with a shield method; writes DIR/result.json.
+    Train {
+        scenario: PathBuf,
+        #[arg(long, value_enum)]
+        method: Method,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output directory (result.json, checkpoint.safetensors, curve.csv).
+        #[arg(long, default_value = "runs/latest")]
+        out: PathBuf,
+        #[arg(long, value_enum, default_value_t = Config::Default)]
+        config: Config,
+        /// Wall-clock training budget in minutes.
+        #[arg(long, default_value_t = 10.0)]
+        minutes: f64,
+        /// Stop early once the greedy planner is within this fraction of the optimum.
+        #[arg(long, default_value_t = 0.0)]
+        target_gap: f64,
+        /// Table to use instead of the one found for the scenario's spec.
+        #[arg(long)]
+        table: Option<PathBuf>,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+        /// Override the configuration's entropy bonus.
+        #[arg(long)]
+        entropy: Option<f64>,
+        /// Override the configuration's number of parallel environments.
+        #[arg(long)]
+        envs: Option<usize>,
+        /// Stop after this many updates (a reproducible budget).
+        #[arg(long)]
+        updates: Option<u64>,
+    },
+    /// The exact optimal safe plan and its mission time.
+    Solve {
+        scenario: PathBuf,
+        #[arg(long)]
+        json: bool,
+        #[arg(long, value_enum, default_value_t = Search::Auto)]
+        search: Search,
+        #[arg(long)]
+        table: Option<PathBuf>,
+    },
+    /// Scenarios x methods x seeds; writes docs/RESULTS.md.
+    Experiment {
+        /// Scenario files (default: scenarios/scenario1..5.toml).
+        #[arg(long, num_args = 1..)]
+        scenarios: Vec<PathBuf>,
+        #[arg(long, value_enum, num_args = 1.., default_values_t = vec![Method::Fsh, Method::Line, Method::Sim, Method::None])]
+        methods: Vec<Method>,
+        #[arg(long, num_args = 1.., default_values_t = vec![0u64])]
+        seeds: Vec<u64>,
+        /// Training budget per run, minutes.
+        #[arg(long, default_value_t = 10.0)]
+        minutes: f64,
+        #[arg(long, value_enum, default_value_t = Config::Default)]
+        config: Config,
+        /// Where runs are written.
+        #[arg(long, default_value = "runs")]
+        runs: PathBuf,
+        /// The report.
+        #[arg(long, default_value = "docs/RESULTS.md")]
+        report: PathBuf,
+        #[arg(long)]
+        table: Option<PathBuf>,
+    },
+}
+
+fn run(cli: Cli) -> Result<(), Error> {
+    match cli.command {
+        Command::Solve {
+            scenario,
+            json,
+            search,
+            table,
+        } => {
+            let world = World::load(&scenario, table.as_deref())?;
+            let sol = solve::solve(
+                &world,
+                &SolveOptions {
+                    search,
+                    ..Default::default()
+                },
+            );
+            if json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&sol).map_err(|e| Error::Other(e.to_string()))?
+                );
+            } else {
+                print!("{}", solve::render(&world, &sol));
+            }
+            Ok(())
+        }
+        Command::Train {
+            scenario,
+            method,
+            seed,
+            out,
+            config,
+            minutes,
+            target_gap,
+            table,
+            quiet,
+            entropy,
+            envs,
+            updates,
+        } => {
+            let world = World::load(&scenario, table.as_deref())?;
+            let mut hyper = forshield_learner::train::Hyper::for_config(config, method);
+            if let Some(e) = entropy {
+                hyper.entropy = e;
+            }
+            if let Some(n) = envs {
+                if n == 0 {
+                    return Err(Error::Input("--envs must be positive".into()));
+                }
+                hyper.n_envs = n;
+            }
+            let opts = TrainOptions {
+                hyper: Some(hyper),
+                max_updates: updates,
+                method,
+                seed,
+                config,
+                minutes,
+                target_gap,
+                progress: !quiet,
+            };
+            let result = train::train_and_write(&world, &opts, &out)?;
+            println!(
+                "{}: method {} seed {}: mission time {} (optimum {}), {:.1} s training, {} unsafe trajectories; wrote {}",
+                result.scenario,
+                result.method,
+                result.seed,
+                result.mission_time.map_or("none".into(), |t| format!("{t:.2} s")),
+                result.optimal_mission_time.map_or("none".into(), |t| format!("{t:.2} s")),
+                result.training_seconds,
+                result.unsafe_trajectories,
+                out.join("result.json").display()
+            );
+            Ok(())
+        }
+        Command::Experiment {
+            scenarios,
+            methods,
+            seeds,
+            minutes,
+            config,
+            runs,
+            report,
+            table,
+        } => {
+            let scenarios = if scenarios.is_empty() {
+                (1..=5)
+                    .map(|i| PathBuf::from(format!("scenarios/scenario{i}.toml")))
+                    .collect()
+            } else {
+                scenarios
+            };
+            let plan = experiment::Plan {
+                scenarios,
+                methods,
+                seeds,
+                minutes,
+                config,
+                runs,
+                report,
+                table,
+            };
+            experiment::run(&plan)
+        }
+    }
+}
+
+fn main() {
+    let cli = Cli::parse();
+    if let Err(e) = run(cli) {
+        eprintln!("forshield: {e}");
+        std::process::exit(e.exit_code());
+    }
+}
