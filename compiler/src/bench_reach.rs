@@ -10,7 +10,7 @@ use crate::compile::{self, CompileConfig};
 use crate::model;
 use crate::reach;
 use crate::spec::ShieldSpec;
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use std::time::Instant;
@@ -45,24 +45,7 @@ fn sample_deviation(spec: &ShieldSpec, d: [i32; 2], t_end: f64, samples: usize, 
     let alt = spec.grid.altitude;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let starts: Vec<[f64; 9]> = (0..samples)
-        .map(|k| {
-            core::array::from_fn(|j| {
-                let u = if k < 512 {
-                    if k >> j & 1 == 1 {
-                        1.0
-                    } else {
-                        -1.0
-                    }
-                } else {
-                    rng.random_range(-1.0..=1.0)
-                };
-                if j == 2 {
-                    alt + g[j] * u
-                } else {
-                    g[j] * u
-                }
-            })
-        })
+        .map(|k| compile::guard_sample(&g, alt, k, &mut rng))
         .collect();
     starts
         .par_iter()

@@ -120,3 +120,27 @@ pub fn compile_flights(
         })
         .collect()
 }
+
+/// The `k`-th sample state of `Grd(origin)` (relative x, y; absolute z):
+/// the 512 corners first (bit `j` of `k` picks the sign of component `j`),
+/// then uniform random states. Shared by `verify` and `bench-reach`.
+pub fn guard_sample(
+    guard: &[f64; 9],
+    altitude: f64,
+    k: usize,
+    rng: &mut impl rand::Rng,
+) -> [f64; 9] {
+    core::array::from_fn(|j| {
+        let u = if k < 512 {
+            if k >> j & 1 == 1 {
+                1.0
+            } else {
+                -1.0
+            }
+        } else {
+            rng.random_range(-1.0..=1.0)
+        };
+        let centre = if j == 2 { altitude } else { 0.0 };
+        centre + guard[j] * u
+    })
+}

@@ -101,6 +101,9 @@ pub struct GridSpec {
     pub altitude: f64,
 }
 
+/// Default disc radius (m), SCENARIOS.md.
+pub const DEFAULT_RADIUS: f64 = 0.5;
+
 /// `[drone]`: all keys optional, defaults of MODEL.md.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DroneSpec {
@@ -117,18 +120,20 @@ pub struct DroneSpec {
 }
 
 impl Default for DroneSpec {
+    /// MODEL.md's table; the dynamics defaults have one owner, `model::Params`.
     fn default() -> Self {
+        let p = crate::model::Params::default();
         DroneSpec {
-            mass: 1.5,
-            radius: 0.5,
-            v_max: 4.0,
-            a_max: 2.5,
-            t_min: 2.0,
-            kp_z: 4.0,
-            kd_z: 4.0,
-            kp_xy: 2.0,
-            kd_xy: 3.0,
-            k_att: 10.0,
+            mass: p.mass,
+            radius: DEFAULT_RADIUS,
+            v_max: p.v_max,
+            a_max: p.a_max,
+            t_min: p.t_min,
+            kp_z: p.kp_z,
+            kd_z: p.kd_z,
+            kp_xy: p.kp_xy,
+            kd_xy: p.kd_xy,
+            k_att: p.k_att,
         }
     }
 }

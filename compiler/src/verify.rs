@@ -8,7 +8,7 @@ use crate::archive::ArchivedBox;
 use crate::model::{self, Leg, Params};
 use crate::provenance::Provenance;
 use forshield_runtime::table::Table;
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
@@ -50,19 +50,9 @@ pub fn run(
             let mut states = 0u64;
             let mut bad = Vec::new();
             for k in 0..samples {
-                let x0: [f64; 9] = core::array::from_fn(|j| {
-                    let c = if j == 2 { alt } else { 0.0 };
-                    let u = if samples >= 512 && k < 512 {
-                        if k >> j & 1 == 1 {
-                            1.0
-                        } else {
-                            -1.0
-                        }
-                    } else {
-                        rng.random_range(-1.0..=1.0)
-                    };
-                    c + g[j] * u
-                });
+                // Corners only when there are enough samples to take them all.
+                let kk = if samples >= 512 { k } else { 512 + k };
+                let x0 = crate::compile::guard_sample(&g, alt, kk, &mut rng);
                 let (n, e) = check_one(&p, &leg, f, boxes, x0, &g, spec.drone.radius, l);
                 states += n;
                 if let Some(e) = e {

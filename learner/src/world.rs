@@ -43,23 +43,9 @@ pub struct World {
     horizons: Vec<f64>,
 }
 
-/// The table geometry a shield spec asks for.
+/// The table header a spec compiles to (one owner: `shieldc::build`).
 pub fn spec_geometry(spec: &ShieldSpec) -> Geometry {
-    Geometry {
-        rows: spec.grid.rows,
-        cols: spec.grid.cols,
-        cell_size: spec.grid.cell_size,
-        altitude: spec.grid.altitude,
-        radius: spec.drone.radius,
-        guard_xy: spec.guard.xy,
-        guard_z: spec.guard.z,
-        guard_v: spec.guard.v,
-        guard_att: spec.guard.att,
-        guard_psi: spec.guard.psi,
-        z_min: spec.safety.z_min,
-        z_max: spec.safety.z_max,
-        settle_max: spec.safety.settle_max,
-    }
+    shieldc::build::geometry(spec)
 }
 
 impl World {
@@ -258,74 +244,25 @@ fn table_dirs(scenario_path: &Path) -> Vec<PathBuf> {
     dirs
 }
 
-/// A table of the scenario's spec: the newest valid `<spec name>-*.shield`
-/// whose geometry matches the spec in a `tables/` directory; otherwise one
-/// compiled in-process with the compiler's default configuration and cached
-/// in the system's temporary directory (keyed by the spec), so that repeated
-/// runs do not recompile.
+/// The table of the scenario's spec: the one `shieldc build` left in a
+/// `tables/` directory for this spec and compiler (found through the
+/// build's index, hash-checked), or else a fresh `shieldc build` into the
+/// workspace's `tables/` — the same atomic, content-named output.
 pub fn find_or_build_table(scenario: &Scenario, scenario_path: &Path) -> Result<Vec<u8>> {
-    let want = spec_geometry(&scenario.shield);
-    let name = &scenario.shield.name;
-    let mut best: Option<(std::time::SystemTime, Vec<u8>)> = None;
-    for dir in table_dirs(scenario_path) {
-        let Ok(entries) = std::fs::read_dir(&dir) else {
-            continue;
-        };
-        for e in entries.flatten() {
-            let fname = e.file_name().to_string_lossy().into_owned();
-            if !(fname.starts_with(&format!("{name}-")) && fname.ends_with(".shield")) {
-                continue;
-            }
-            let Ok(bytes) = std::fs::read(e.path()) else {
-                continue;
-            };
-            let ok = matches!(Table::from_bytes_verified(&bytes), Ok(t) if t.geometry() == want && t.name() == name);
-            if !ok {
-                continue;
-            }
-            let mtime = e
-                .metadata()
-                .and_then(|m| m.modified())
-                .unwrap_or(std::time::UNIX_EPOCH);
-            if best.as_ref().is_none_or(|(t, _)| mtime > *t) {
-                best = Some((mtime, bytes));
-            }
+    let cfg = CompileConfig::default();
+    let dirs = table_dirs(scenario_path);
+    for dir in &dirs {
+        if let Some(b) = shieldc::build::existing(dir, &scenario.shield, &cfg) {
+            return read_table(&b.path);
         }
     }
-    if let Some((_, bytes)) = best {
-        return Ok(bytes);
-    }
-    let spec_json =
-        serde_json::to_vec(&scenario.shield).map_err(|e| Error::Other(e.to_string()))?;
-    let key = fnv_hex(&spec_json);
-    let cache = std::env::temp_dir().join("forshield-learner-tables");
-    let cached = cache.join(format!("{name}-{key}.shield"));
-    if let Ok(bytes) = read_table(&cached) {
-        return Ok(bytes);
-    }
-    eprintln!("no table for {name} in tables/: compiling it in-process (this may take a while)");
-    let bytes = build_table(&scenario.shield, &spec_json)?;
-    let _ = std::fs::create_dir_all(&cache);
-    let tmp = cache.join(format!(".{name}-{key}.{}.tmp", std::process::id()));
-    if std::fs::write(&tmp, &bytes).is_ok() {
-        let _ = std::fs::rename(&tmp, &cached);
-    }
-    Ok(bytes)
-}
-
-/// Compiles a spec's table in-process (`compile_flights` + `table::encode`).
-pub fn build_table(spec: &ShieldSpec, provenance: &[u8]) -> Result<Vec<u8>> {
-    let flights = compile::compile_flights(spec, &CompileConfig::default(), &|| {});
-    shieldc::table::try_encode(&spec.name, &spec_geometry(spec), &flights, provenance, b"")
-        .map_err(|e| Error::Other(format!("encoding the table: {e}")))
-}
-
-fn fnv_hex(bytes: &[u8]) -> String {
-    // A short, stable key; not a security boundary.
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for &b in bytes {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x100_0000_01b3);
-    }
-    format!("{h:016x}")
+    let dir = &dirs[0];
+    eprintln!(
+        "no table for {} in {}: building it (as `shieldc build`)",
+        scenario.shield.name,
+        dir.display()
+    );
+    let built = shieldc::build::build(&scenario.shield, &cfg, dir, &|| {})
+        .map_err(|e| Error::Other(format!("building the table: {e}")))?;
+    read_table(&built.path)
 }

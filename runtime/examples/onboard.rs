@@ -7,29 +7,16 @@
 //! allocate nothing.
 //!
 //! ```text
-//! cargo run --release -p forshield-runtime --example onboard -- tables/grid4x4-<hash>.shield
+//! cargo run --release -p forshield-runtime --example onboard [-- TABLE.shield]
 //! ```
 //!
-//! The table is opened from a path with `TableFile` (feature `std`: memory
-//! map, validation and hash check), because the repository ships no compiled
-//! table (tables are build outputs of `shieldc build`). On a target without a
-//! file system, embed the table instead, 8-aligned so that it is read in place
-//! (the same wrapper regex-automata uses for its DFAs):
-//!
-//! ```ignore
-//! #[repr(C, align(8))]
-//! struct Aligned<B: ?Sized> {
-//!     _align: [u64; 0],
-//!     bytes: B,
-//! }
-//! static TABLE: &Aligned<[u8]> = &Aligned {
-//!     _align: [],
-//!     bytes: *include_bytes!("../../tables/grid4x4-0123456789abcdef.shield"),
-//! };
-//! let table = Table::from_bytes_verified(&TABLE.bytes)?; // no std, no alloc
-//! ```
-//!
-//! Everything after that line is the same as below.
+//! By default the table is embedded in the binary with `include_bytes!`
+//! (`examples/data/grid4x4.shield`, a copy of the output of
+//! `shieldc build scenarios/grid4x4.toml`), 8-aligned by the same wrapper
+//! regex-automata uses for its DFAs, and read in place with
+//! `Table::from_bytes_verified` — no std, no allocation, no file system.
+//! Given a path, it opens that table with `TableFile` (feature `std`: memory
+//! map, validation and hash check) instead.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::process::ExitCode;
@@ -38,13 +25,19 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use forshield_runtime::env::{self, CellState, EnvModel, Tank};
 use forshield_runtime::{Obs, Phase, Reason, Scratch, Shield, Table, TableFile, Verdict};
 
-/// The `Aligned` wrapper of the module docs, used here for the scratch memory
-/// (the shield does not need alignment; it shows the type compiles).
+/// Forces 8-byte alignment of the bytes it wraps, so an embedded table can
+/// be read in place like a memory map.
 #[repr(C, align(8))]
 struct Aligned<B: ?Sized> {
     _align: [u64; 0],
     bytes: B,
 }
+
+/// The embedded table.
+static TABLE: &Aligned<[u8]> = &Aligned {
+    _align: [],
+    bytes: *include_bytes!("data/grid4x4.shield"),
+};
 
 struct Counting;
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
@@ -72,18 +65,27 @@ const MAP: [&str; 4] = [". . . W", ". . # .", ". . . .", "4 . . ."];
 const MAX_FLIGHTS: usize = 60;
 
 fn main() -> ExitCode {
-    let Some(path) = std::env::args().nth(1) else {
-        eprintln!("usage: onboard TABLE.shield   (a 4x4 table built by `shieldc build scenarios/grid4x4.toml`)");
-        return ExitCode::from(2);
+    let file;
+    let table = match std::env::args().nth(1) {
+        Some(path) => match TableFile::open(&path) {
+            Ok(f) => {
+                file = f;
+                file.table()
+            }
+            Err(e) => {
+                eprintln!("{path}: {e}");
+                return ExitCode::from(1);
+            }
+        },
+        None => match Table::from_bytes_verified(&TABLE.bytes) {
+            Ok(t) => t,
+            Err(e) => {
+                eprintln!("embedded table: {e}");
+                return ExitCode::from(1);
+            }
+        },
     };
-    let file = match TableFile::open(&path) {
-        Ok(f) => f,
-        Err(e) => {
-            eprintln!("{path}: {e}");
-            return ExitCode::from(1);
-        }
-    };
-    match fly(file.table()) {
+    match fly(table) {
         Ok(()) => ExitCode::SUCCESS,
         Err(msg) => {
             eprintln!("{msg}");
