@@ -6,6 +6,7 @@ use std::fmt::Write;
 use std::path::PathBuf;
 
 use crate::error::{Error, Result};
+use crate::figures;
 use crate::safety::Method;
 use crate::train::{train_and_write, Config, RunResult, TrainOptions};
 use crate::world::World;
@@ -126,8 +127,23 @@ pub fn run(plan: &Plan) -> Result<()> {
     if let Some(dir) = plan.report.parent() {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     }
-    std::fs::write(&plan.report, text).map_err(|e| Error::io(&plan.report, e))?;
+    std::fs::write(&plan.report, &text).map_err(|e| Error::io(&plan.report, e))?;
     eprintln!("wrote {}", plan.report.display());
+    // Figures next to the report, then their links in it; a failure here
+    // keeps the report as written.
+    let scenarios: Vec<_> = plan
+        .scenarios
+        .iter()
+        .filter_map(|p| shieldc::spec::load_scenario(p).ok())
+        .collect();
+    match figures::write_figures(&plan.report, &results, &scenarios) {
+        Ok(figs) => {
+            let text = figures::replace_section(&text, &figures::markdown_section(&figs));
+            figures::write_atomic(&plan.report, text.as_bytes())?;
+            eprintln!("wrote {} figures next to it", figs.len());
+        }
+        Err(e) => eprintln!("figures not written: {e}"),
+    }
     Ok(())
 }
 

@@ -9,6 +9,7 @@ pub mod agent;
 pub mod env;
 pub mod error;
 pub mod experiment;
+pub mod figures;
 pub mod safety;
 pub mod solve;
 pub mod testing;

@@ -6,7 +6,7 @@ use clap::{Parser, Subcommand};
 use forshield_learner::safety::Method;
 use forshield_learner::solve::{Search, SolveOptions};
 use forshield_learner::train::{Config, TrainOptions};
-use forshield_learner::{experiment, solve, train, Error, World};
+use forshield_learner::{experiment, figures, solve, train, Error, World};
 
 #[derive(Parser)]
 #[command(
@@ -87,6 +87,19 @@ enum Command {
         report: PathBuf,
         #[arg(long)]
         table: Option<PathBuf>,
+    },
+    /// SVG figures (learning curves, best plan) for existing runs, written to
+    /// `figures/` next to the report; updates the report's Figures section.
+    Figures {
+        /// Run directories (each holding `*/result.json`, or a `result.json`).
+        #[arg(long, num_args = 1.., required = true)]
+        runs: Vec<PathBuf>,
+        /// The report; figures go to its directory's `figures/`.
+        #[arg(long, default_value = "docs/RESULTS.md")]
+        report: PathBuf,
+        /// Where the scenario files are (`<name>.toml`, for the plan maps).
+        #[arg(long, default_value = "scenarios")]
+        scenarios: PathBuf,
     },
 }
 
@@ -193,6 +206,27 @@ fn run(cli: Cli) -> Result<(), Error> {
                 table,
             };
             experiment::run(&plan)
+        }
+        Command::Figures {
+            runs,
+            report,
+            scenarios,
+        } => {
+            let (figs, updated) = figures::regenerate(&runs, &report, &scenarios)?;
+            let dir = report.parent().unwrap_or(std::path::Path::new(""));
+            for f in &figs {
+                eprintln!("wrote {}", dir.join(&f.link).display());
+            }
+            if updated {
+                eprintln!("updated the Figures section of {}", report.display());
+            } else {
+                eprintln!(
+                    "{} does not exist; its Figures section would be:",
+                    report.display()
+                );
+                print!("{}", figures::markdown_section(&figs));
+            }
+            Ok(())
         }
     }
 }
