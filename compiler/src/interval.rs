@@ -173,6 +173,10 @@ impl Iv {
         let (sa, sb) = (self.lo.sin(), self.hi.sin());
         let mut lo = widen_dn(sa.min(sb));
         let mut hi = widen_up(sa.max(sb));
+        // Inside [-1.5, 1.5] ⊂ (-pi/2, pi/2) sin is increasing: no extremum.
+        if self.lo >= -1.5 && self.hi <= 1.5 {
+            return Iv::norm(lo.max(-1.0), hi.min(1.0));
+        }
         // Maxima at pi/2 + 2k pi, minima at -pi/2 + 2k pi. The tests use a
         // widened argument so rounding can only add extrema, never miss one.
         if contains_phase(self, HALF_PI_LO, HALF_PI_HI) {
@@ -191,6 +195,13 @@ impl Iv {
         let (ca, cb) = (self.lo.cos(), self.hi.cos());
         let mut lo = widen_dn(ca.min(cb));
         let mut hi = widen_up(ca.max(cb));
+        // Inside [-3, 3] ⊂ (-pi, pi) the only extremum is the maximum at 0.
+        if self.lo >= -3.0 && self.hi <= 3.0 {
+            if self.lo <= 0.0 && 0.0 <= self.hi {
+                hi = 1.0;
+            }
+            return Iv::norm(lo.max(-1.0), hi.min(1.0));
+        }
         // Maxima at 2k pi, minima at pi + 2k pi.
         if contains_phase(self, 0.0, 0.0) {
             hi = 1.0;

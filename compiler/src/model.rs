@@ -186,20 +186,52 @@ pub fn reference(p: &Params, leg: &Leg, t: f64) -> RefPoint<f64> {
     feed_forward(p, pos, vel, acc, jerk)
 }
 
-/// Commanded inputs of the closed loop: `(gamma, omega)`.
+/// Sines and cosines of the attitude, computed once and shared by the
+/// controller and the plant (the reach engine evaluates them on dual
+/// intervals, where each costs a full gradient).
+#[derive(Clone, Copy, Debug)]
+pub struct Trig<S> {
+    pub sphi: S,
+    pub cphi: S,
+    pub sth: S,
+    pub cth: S,
+    pub spsi: S,
+    pub cpsi: S,
+}
+
+impl<S: Scalar> Trig<S> {
+    pub fn of(att: [S; 3]) -> Trig<S> {
+        Trig {
+            sphi: att[0].sin(),
+            cphi: att[0].cos(),
+            sth: att[1].sin(),
+            cth: att[1].cos(),
+            spsi: att[2].sin(),
+            cpsi: att[2].cos(),
+        }
+    }
+}
+
+/// Commanded inputs of the closed loop: `(gamma, omega)`, and `b3`.
 ///
 /// `e_r = r_d - r`, `e_v = r_d' - r'` (desired minus actual), `att` the
-/// actual `(phi, theta, psi)`.
+/// actual `(phi, theta, psi)` and `tr` its [`Trig`].
 pub fn controller<S: Scalar>(
     p: &Params,
     rf: &RefPoint<S>,
     e_r: [S; 3],
     e_v: [S; 3],
     att: [S; 3],
+    tr: &Trig<S>,
 ) -> (S, [S; 3], [S; 3]) {
-    let (sphi, cphi) = (att[0].sin(), att[0].cos());
-    let (sth, cth) = (att[1].sin(), att[1].cos());
-    let (spsi, cpsi) = (att[2].sin(), att[2].cos());
+    let Trig {
+        sphi,
+        cphi,
+        sth,
+        cth,
+        spsi,
+        cpsi,
+    } = *tr;
     let b3 = [
         cphi * sth * cpsi + sphi * spsi,
         cphi * sth * spsi - sphi * cpsi,
@@ -221,7 +253,7 @@ pub fn controller<S: Scalar>(
 /// Open-loop dynamics given the inputs: `(r'', [phi', theta', psi'])`.
 pub fn plant<S: Scalar>(
     p: &Params,
-    att: [S; 3],
+    tr: &Trig<S>,
     gamma: S,
     omega: [S; 3],
     b3: [S; 3],
@@ -232,8 +264,7 @@ pub fn plant<S: Scalar>(
         g_over_m * b3[1],
         g_over_m * b3[2] - S::cst(G),
     ];
-    let (sphi, cphi) = (att[0].sin(), att[0].cos());
-    let (sth, cth) = (att[1].sin(), att[1].cos());
+    let (sphi, cphi, sth, cth) = (tr.sphi, tr.cphi, tr.sth, tr.cth);
     let tth = sth / cth;
     let rates = [
         omega[0] + sphi * tth * omega[1] + cphi * tth * omega[2],
@@ -248,8 +279,9 @@ pub fn closed_loop<S: Scalar>(p: &Params, rf: &RefPoint<S>, x: &[S; 9]) -> [S; 9
     let e_r = [rf.pos[0] - x[0], rf.pos[1] - x[1], rf.pos[2] - x[2]];
     let e_v = [rf.vel[0] - x[3], rf.vel[1] - x[4], rf.vel[2] - x[5]];
     let att = [x[6], x[7], x[8]];
-    let (gamma, omega, b3) = controller(p, rf, e_r, e_v, att);
-    let (acc, rates) = plant(p, att, gamma, omega, b3);
+    let tr = Trig::of(att);
+    let (gamma, omega, b3) = controller(p, rf, e_r, e_v, att, &tr);
+    let (acc, rates) = plant(p, &tr, gamma, omega, b3);
     [
         x[3], x[4], x[5], acc[0], acc[1], acc[2], rates[0], rates[1], rates[2],
     ]
@@ -262,8 +294,9 @@ pub fn deviation_field<S: Scalar>(p: &Params, rf: &RefPoint<S>, e: &[S; 9]) -> [
     let e_r = [-e[0], -e[1], -e[2]];
     let e_v = [-e[3], -e[4], -e[5]];
     let att = [rf.phi_d + e[6], rf.theta_d + e[7], e[8]];
-    let (gamma, omega, b3) = controller(p, rf, e_r, e_v, att);
-    let (acc, rates) = plant(p, att, gamma, omega, b3);
+    let tr = Trig::of(att);
+    let (gamma, omega, b3) = controller(p, rf, e_r, e_v, att, &tr);
+    let (acc, rates) = plant(p, &tr, gamma, omega, b3);
     [
         e[3],
         e[4],
@@ -295,7 +328,8 @@ pub fn inputs(p: &Params, leg: &Leg, t: f64, x: &[f64; 9]) -> (f64, [f64; 3]) {
     let rf = reference(p, leg, t);
     let e_r = [rf.pos[0] - x[0], rf.pos[1] - x[1], rf.pos[2] - x[2]];
     let e_v = [rf.vel[0] - x[3], rf.vel[1] - x[4], rf.vel[2] - x[5]];
-    let (gamma, omega, _) = controller(p, &rf, e_r, e_v, [x[6], x[7], x[8]]);
+    let att = [x[6], x[7], x[8]];
+    let (gamma, omega, _) = controller(p, &rf, e_r, e_v, att, &Trig::of(att));
     (gamma, omega)
 }
 

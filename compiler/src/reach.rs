@@ -156,32 +156,41 @@ impl MR {
             .chain(self.rad.iter())
             .all(|x| x.is_finite())
     }
-    /// Enclosure of `{A B : A ∈ self, B ∈ o}`.
-    ///
-    /// The rounding error of `fl(mid A · mid B)` is bounded by
-    /// `γ |mid A| |mid B| ≤ ERR · rowsum(|mid A|)_i · max|mid B|`, which
-    /// costs O(n²) instead of a fourth matrix product.
-    fn mul(&self, o: &MR) -> MR {
-        let mid = mm(&self.mid, &o.mid);
+    /// Enclosure of `{J P : J ∈ self, P ∈ o}` for a left factor `[J]` whose
+    /// rows 0..3 are exactly
+    /// `[0 I 0]` with zero radius (`x' = v`, as `deviation_field` returns):
+    /// those rows of the product are rows 3..6 of `o`, copied exactly. The
+    /// rounding error of `fl(mid J · mid P)` is bounded by
+    /// `γ |mid J| |mid P| ≤ ERR · rowsum(|mid J|)_i · max|mid P|`, O(n²).
+    fn jmul(&self, o: &MR) -> MR {
+        debug_assert!((0..3)
+            .all(|i| (0..9).all(|k| self.rad[(i, k)] == 0.0
+                && self.mid[(i, k)] == if k == i + 3 { 1.0 } else { 0.0 })));
+        let mut mid = mm_lower(&self.mid, &o.mid);
         let am = self.mid.abs();
         let bm = o.mid.abs();
         let bmax = bm.max();
-        let mut rad = mm(&self.rad, &(bm + o.rad));
+        let mut rad = mm_lower(&self.rad, &(bm + o.rad));
         if o.rad.iter().any(|&x| x != 0.0) {
-            rad += mm(&am, &o.rad);
+            rad += mm_lower(&am, &o.rad);
         }
-        for i in 0..9 {
+        for i in 3..9 {
             let rs: f64 = am.row(i).sum();
             let e = ERR * rs * bmax;
             for j in 0..9 {
                 rad[(i, j)] += e;
             }
         }
-        MR {
-            mid,
-            rad: inflate(rad),
+        let mut rad = inflate(rad);
+        for i in 0..3 {
+            for j in 0..9 {
+                mid[(i, j)] = o.mid[(i + 3, j)];
+                rad[(i, j)] = o.rad[(i + 3, j)];
+            }
         }
+        MR { mid, rad }
     }
+
     /// Enclosure of `{P (I + E) : P ∈ self, |E_ij| ≤ c}`: `P E` is bounded
     /// entrywise by `c · rowsum_i(|mid| + rad)`, an O(n²) bound.
     fn mul_y(&self, c: f64) -> MR {
@@ -213,19 +222,18 @@ impl MR {
     }
 }
 
-/// `A B` for 9×9 column-major matrices, written so the inner loop runs down
-/// contiguous columns (it vectorises; nalgebra's generic product did not).
-/// Same rounding model as any dot-product order: error ≤ γ₉|A||B|.
+/// Rows 3..9 of `A B` (rows 0..3 left zero), for a left factor whose top
+/// rows are the exact `[0 I 0]` of the position equations.
 #[inline]
-fn mm(a: &M9, b: &M9) -> M9 {
+fn mm_lower(a: &M9, b: &M9) -> M9 {
     let (a, bs) = (a.as_slice(), b.as_slice());
     let mut c = [0.0f64; 81];
     for j in 0..9 {
-        let cj = &mut c[j * 9..j * 9 + 9];
+        let cj = &mut c[j * 9 + 3..j * 9 + 9];
         for k in 0..9 {
             let bkj = bs[j * 9 + k];
-            let ak = &a[k * 9..k * 9 + 9];
-            for i in 0..9 {
+            let ak = &a[k * 9 + 3..k * 9 + 9];
+            for i in 0..6 {
                 cj[i] += ak[i] * bkj;
             }
         }
@@ -337,19 +345,24 @@ fn reduce(gens: &mut Vec<[f64; 9]>, max: usize) {
         return;
     }
     let keep = max.saturating_sub(9);
-    let mut idx: Vec<usize> = (0..gens.len()).collect();
     let score = |g: &[f64; 9]| {
         let l1: f64 = g.iter().map(|x| x.abs()).sum();
         let li = g.iter().fold(0.0f64, |a, x| a.max(x.abs()));
         l1 - li
     };
-    // Deterministic total order: score, then original index.
-    idx.sort_by(|&a, &b| {
-        score(&gens[b])
-            .partial_cmp(&score(&gens[a]))
+    // Scores computed once; deterministic total order: score descending,
+    // then original index.
+    let mut scored: Vec<(f64, usize)> = gens
+        .iter()
+        .enumerate()
+        .map(|(i, g)| (score(g), i))
+        .collect();
+    scored.sort_by(|a, b| {
+        b.0.partial_cmp(&a.0)
             .unwrap_or(core::cmp::Ordering::Equal)
-            .then(a.cmp(&b))
+            .then(a.1.cmp(&b.1))
     });
+    let idx: Vec<usize> = scored.into_iter().map(|(_, i)| i).collect();
     let kept: Vec<[f64; 9]> = idx[..keep].iter().map(|&i| gens[i]).collect();
     let boxed = zono_hull(&idx[keep..].iter().map(|&i| gens[i]).collect::<Vec<_>>());
     *gens = kept;
@@ -386,7 +399,7 @@ fn flow_jacobian(j: &MR, h: f64, terms: usize) -> Option<MR> {
         }
         m = m.add_scaled(coef, &p);
         if k < terms {
-            p = j.mul(&p);
+            p = j.jmul(&p);
             coef *= h / (k + 1) as f64;
         }
     }
