@@ -17,8 +17,15 @@ use forshield_runtime::table::Table;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// Compiler version recorded in every table.
-pub const COMPILER_VERSION: &str = concat!("shieldc ", env!("CARGO_PKG_VERSION"));
+/// Compiler version recorded in every table: the crate version plus a
+/// fingerprint of the compiler's and runtime's sources (`build.rs`), so a
+/// changed engine never reuses a cached table.
+pub const COMPILER_VERSION: &str = concat!(
+    "shieldc ",
+    env!("CARGO_PKG_VERSION"),
+    "+src.",
+    env!("SHIELDC_SOURCE_HASH")
+);
 
 #[derive(Debug, thiserror::Error)]
 pub enum BuildError {
