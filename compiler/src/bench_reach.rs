@@ -29,6 +29,8 @@ pub struct FlightBench {
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct ReachBench {
     pub spec: String,
+    /// Flights of the whole spec; `flights` is how many were timed.
+    pub total_flights: usize,
     pub flights: usize,
     pub verified: usize,
     pub threads: usize,
@@ -61,14 +63,41 @@ fn sample_deviation(spec: &ShieldSpec, d: [i32; 2], t_end: f64, samples: usize, 
         .reduce(|| 0.0, f64::max)
 }
 
+/// `subset`: time only this many displacements (a deterministic sample,
+/// always including the longest flight) instead of the whole spec, and skip
+/// the whole-spec wall-clock runs — for grids too large to build in a
+/// benchmark session (the report then extrapolates).
 pub fn run(
     spec: &ShieldSpec,
     cfg: &CompileConfig,
     runs: usize,
     tightness_samples: Option<usize>,
+    subset: Option<usize>,
 ) -> ReachBench {
+    let all = compile::displacements(spec.grid.rows, spec.grid.cols);
+    let total_flights = all.len();
+    let chosen: Vec<[i32; 2]> = match subset {
+        Some(n) if n < all.len() => {
+            let mut rng = ChaCha8Rng::seed_from_u64(12345);
+            let mut v = all.clone();
+            // Fisher–Yates with the seeded generator; deterministic.
+            for i in (1..v.len()).rev() {
+                let j = rand::Rng::random_range(&mut rng, 0..=i);
+                v.swap(i, j);
+            }
+            let far = [spec.grid.rows as i32 - 1, spec.grid.cols as i32 - 1];
+            let mut pick: Vec<[i32; 2]> = vec![far];
+            pick.extend(
+                v.into_iter()
+                    .filter(|d| *d != far)
+                    .take(n.saturating_sub(1)),
+            );
+            pick
+        }
+        _ => all,
+    };
     let mut wall = Vec::new();
-    for _ in 0..runs.max(1) {
+    for _ in 0..if subset.is_some() { 0 } else { runs.max(1) } {
         let t0 = Instant::now();
         let f = compile::compile_flights(spec, cfg, &|| {});
         std::hint::black_box(&f);
@@ -77,7 +106,7 @@ pub fn run(
     let mut sorted = wall.clone();
     sorted.sort_by(|a, b| a.partial_cmp(b).unwrap());
     // Per-flight, single-threaded timings (one pass).
-    let per_flight: Vec<FlightBench> = compile::displacements(spec.grid.rows, spec.grid.cols)
+    let per_flight: Vec<FlightBench> = chosen
         .into_iter()
         .map(|d| {
             let prob = compile::flight_problem(spec, d);
@@ -99,12 +128,13 @@ pub fn run(
         .collect();
     ReachBench {
         spec: spec.name.clone(),
+        total_flights,
         flights: per_flight.len(),
         verified: per_flight.iter().filter(|f| f.verified).count(),
         threads: rayon::current_num_threads(),
         runs: wall.len(),
-        median_seconds: sorted[sorted.len() / 2],
-        max_seconds: *sorted.last().unwrap(),
+        median_seconds: sorted.get(sorted.len() / 2).copied().unwrap_or(f64::NAN),
+        max_seconds: sorted.last().copied().unwrap_or(f64::NAN),
         wall_seconds: wall,
         per_flight,
     }
@@ -113,11 +143,27 @@ pub fn run(
 pub fn format(b: &ReachBench) -> String {
     use std::fmt::Write;
     let mut s = String::new();
-    let _ = writeln!(
-        s,
-        "{}: {} flights ({} verified), {} threads, {} runs: median {:.3} s, max {:.3} s",
-        b.spec, b.flights, b.verified, b.threads, b.runs, b.median_seconds, b.max_seconds
-    );
+    if b.runs > 0 {
+        let _ = writeln!(
+            s,
+            "{}: {} flights ({} verified), {} threads, {} runs: median {:.3} s, max {:.3} s",
+            b.spec, b.flights, b.verified, b.threads, b.runs, b.median_seconds, b.max_seconds
+        );
+    } else {
+        let us: f64 = b.per_flight.iter().map(|f| f.micros).sum();
+        let est = us / b.flights.max(1) as f64 * b.total_flights as f64 / 1e6;
+        let _ = writeln!(
+            s,
+            "{}: sample of {} of {} flights ({} verified); extrapolated: {:.0} s CPU, ~{:.0} s wall on {} threads",
+            b.spec,
+            b.flights,
+            b.total_flights,
+            b.verified,
+            est,
+            est / b.threads.max(1) as f64,
+            b.threads
+        );
+    }
     let steps: usize = b.per_flight.iter().map(|f| f.steps).sum();
     let us: f64 = b.per_flight.iter().map(|f| f.micros).sum();
     let _ = writeln!(

@@ -143,6 +143,10 @@ enum Cmd {
         /// Sampled flights per displacement for the tightness ratio (0: skip).
         #[arg(long, default_value_t = 1000)]
         samples: usize,
+        /// Time only this many displacements (deterministic sample incl. the
+        /// longest) and extrapolate, instead of whole-spec runs.
+        #[arg(long)]
+        subset: Option<usize>,
         #[arg(long)]
         json: bool,
     },
@@ -474,6 +478,7 @@ fn run(cli: Cli) -> Result<(), Fail> {
             spec,
             runs,
             samples,
+            subset,
             json,
         } => {
             let s = load_spec(&spec)?;
@@ -482,6 +487,7 @@ fn run(cli: Cli) -> Result<(), Fail> {
                 &CompileConfig::default(),
                 runs,
                 (samples > 0).then_some(samples),
+                subset,
             );
             if json {
                 say!("{}", serde_json::to_string(&r).unwrap());
