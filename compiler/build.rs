@@ -1,36 +1,46 @@
-//! Records a fingerprint of the compiler's and runtime's sources in the
-//! binary, so that the provenance of every table (and hence the no-op
-//! rebuild cache in `tables/.index/`) changes whenever the code that
-//! computes tables changes, not only when the crate version is bumped.
+//! Records a fingerprint of the sources that can change a table's bytes in
+//! the binary, so that the provenance of every table (and hence the no-op
+//! rebuild cache in `tables/.index/`) changes whenever that code changes,
+//! not only when the crate version is bumped.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-fn visit(dir: &Path, files: &mut Vec<std::path::PathBuf>) {
-    let Ok(rd) = std::fs::read_dir(dir) else {
-        return;
-    };
-    for e in rd.flatten() {
-        let p = e.path();
-        if p.is_dir() {
-            visit(&p, files);
-        } else if p.extension().is_some_and(|x| x == "rs") {
-            files.push(p);
-        }
-    }
-}
+/// The compiler modules whose code can change a table's bytes (the CLI,
+/// plots and benchmarks cannot).
+const TABLE_SOURCES: &[&str] = &[
+    "archive.rs",
+    "build.rs",
+    "compile.rs",
+    "flight.rs",
+    "footprint.rs",
+    "interval.rs",
+    "model.rs",
+    "provenance.rs",
+    "reach.rs",
+    "scalar.rs",
+    "spec.rs",
+    "table.rs",
+];
 
 fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let dirs = [root.join("src"), root.join("../runtime/src")];
-    let mut files = Vec::new();
-    for d in &dirs {
-        println!("cargo:rerun-if-changed={}", d.display());
-        visit(d, &mut files);
+    let mut files: Vec<PathBuf> = TABLE_SOURCES
+        .iter()
+        .map(|f| root.join("src").join(f))
+        .collect();
+    // The runtime's writer and format constants: all of runtime/src.
+    if let Ok(rd) = std::fs::read_dir(root.join("../runtime/src")) {
+        for e in rd.flatten() {
+            if e.path().extension().is_some_and(|x| x == "rs") {
+                files.push(e.path());
+            }
+        }
     }
     files.sort();
     // FNV-1a, 64 bit: a fingerprint, not a security boundary.
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     for f in &files {
+        println!("cargo:rerun-if-changed={}", f.display());
         let rel = f
             .strip_prefix(root)
             .unwrap_or(f)

@@ -48,6 +48,9 @@ enum Command {
         /// Override the configuration's entropy bonus.
         #[arg(long)]
         entropy: Option<f64>,
+        /// Override the discount per environment period (0 < gamma <= 1).
+        #[arg(long)]
+        gamma: Option<f64>,
         /// Override the configuration's number of parallel environments.
         #[arg(long)]
         envs: Option<usize>,
@@ -140,6 +143,7 @@ fn run(cli: Cli) -> Result<(), Error> {
             table,
             quiet,
             entropy,
+            gamma,
             envs,
             updates,
         } => {
@@ -147,6 +151,12 @@ fn run(cli: Cli) -> Result<(), Error> {
             let mut hyper = forshield_learner::train::Hyper::for_config(config, method);
             if let Some(e) = entropy {
                 hyper.entropy = e;
+            }
+            if let Some(g) = gamma {
+                if !(g > 0.0 && g <= 1.0) {
+                    return Err(Error::Input("--gamma must be in (0, 1]".into()));
+                }
+                hyper.gamma = g;
             }
             if let Some(n) = envs {
                 if n == 0 {
