@@ -41,7 +41,7 @@ pub fn escape(s: &str) -> String {
 }
 
 /// A coordinate with one decimal, without a trailing `.0`.
-fn n(v: f64) -> String {
+pub fn n(v: f64) -> String {
     let v = if v.is_finite() { v } else { 0.0 };
     let s = format!("{:.1}", v);
     let s = s.strip_suffix(".0").unwrap_or(&s).to_owned();
@@ -53,7 +53,7 @@ fn n(v: f64) -> String {
 }
 
 /// Seconds or metres for labels: up to 3 significant decimals.
-fn num(v: f64) -> String {
+pub fn num(v: f64) -> String {
     if !v.is_finite() {
         return format!("{v}");
     }
@@ -73,7 +73,7 @@ fn num(v: f64) -> String {
     }
 }
 
-fn svg_open(out: &mut String, w: f64, h: f64) {
+pub fn svg_open(out: &mut String, w: f64, h: f64) {
     let _ = write!(
         out,
         "<svg xmlns=\"http://www.w3.org/2000/svg\" xmlns:xlink=\"http://www.w3.org/1999/xlink\" \
@@ -85,7 +85,7 @@ fn svg_open(out: &mut String, w: f64, h: f64) {
     );
 }
 
-fn text(out: &mut String, x: f64, y: f64, anchor: &str, size: f64, extra: &str, s: &str) {
+pub fn text(out: &mut String, x: f64, y: f64, anchor: &str, size: f64, extra: &str, s: &str) {
     let _ = writeln!(
         out,
         "<text x=\"{}\" y=\"{}\" text-anchor=\"{anchor}\" font-size=\"{}\"{extra}>{}</text>",
@@ -97,7 +97,7 @@ fn text(out: &mut String, x: f64, y: f64, anchor: &str, size: f64, extra: &str, 
 }
 
 /// A perceptually ordered ramp (viridis-like), `u` in `[0, 1]`.
-fn ramp(u: f64) -> String {
+pub fn ramp(u: f64) -> String {
     const STOPS: [(f64, [f64; 3]); 5] = [
         (0.00, [68.0, 1.0, 84.0]),
         (0.25, [59.0, 82.0, 139.0]),
@@ -124,7 +124,7 @@ fn ramp(u: f64) -> String {
 }
 
 /// About `target` round tick values covering `[lo, hi]`.
-fn ticks(lo: f64, hi: f64, target: usize) -> Vec<f64> {
+pub fn ticks(lo: f64, hi: f64, target: usize) -> Vec<f64> {
     if !(lo.is_finite() && hi.is_finite()) || hi <= lo {
         return vec![lo];
     }
@@ -141,7 +141,7 @@ fn ticks(lo: f64, hi: f64, target: usize) -> Vec<f64> {
 }
 
 /// Fill colour of a cell state on maps.
-fn state_fill(code: u8) -> &'static str {
+pub fn state_fill(code: u8) -> &'static str {
     match CellState::from_code(code) {
         Some(CellState::Fire1) => "#ffe082",
         Some(CellState::Fire2) => "#ffb74d",

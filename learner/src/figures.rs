@@ -15,130 +15,15 @@ use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use shieldc::plot::escape;
+use shieldc::plot::{escape, n, num, ramp, state_fill, svg_open, text, ticks};
 use shieldc::spec::Scenario;
 
 use crate::error::{Error, Result};
 use crate::train::RunResult;
 
-// ---------------------------------------------------------------------------
-// Small helpers (the same conventions as compiler/src/plot.rs)
-// ---------------------------------------------------------------------------
-
-/// A coordinate with one decimal, without a trailing `.0`.
-fn n(v: f64) -> String {
-    let v = if v.is_finite() { v } else { 0.0 };
-    let s = format!("{:.1}", v);
-    let s = s.strip_suffix(".0").unwrap_or(&s).to_owned();
-    if s == "-0" {
-        "0".to_owned()
-    } else {
-        s
-    }
-}
-
-/// Seconds for labels: up to 3 significant decimals.
-fn num(v: f64) -> String {
-    if !v.is_finite() {
-        return format!("{v}");
-    }
-    let s = if v.abs() >= 100.0 {
-        format!("{v:.0}")
-    } else if v.abs() >= 10.0 {
-        format!("{v:.1}")
-    } else if v.abs() >= 1.0 {
-        format!("{v:.2}")
-    } else {
-        format!("{v:.3}")
-    };
-    if s.contains('.') {
-        s.trim_end_matches('0').trim_end_matches('.').to_owned()
-    } else {
-        s
-    }
-}
-
-fn svg_open(out: &mut String, w: f64, h: f64) {
-    let _ = write!(
-        out,
-        "<svg xmlns=\"http://www.w3.org/2000/svg\" \
-         width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\" \
-         font-family=\"DejaVu Sans, Helvetica, Arial, sans-serif\" font-size=\"12\">\n\
-         <rect width=\"{w}\" height=\"{h}\" fill=\"#ffffff\"/>\n",
-        w = n(w),
-        h = n(h)
-    );
-}
-
-fn text(out: &mut String, x: f64, y: f64, anchor: &str, size: f64, extra: &str, s: &str) {
-    let _ = writeln!(
-        out,
-        "<text x=\"{}\" y=\"{}\" text-anchor=\"{anchor}\" font-size=\"{}\"{extra}>{}</text>",
-        n(x),
-        n(y),
-        n(size),
-        escape(s)
-    );
-}
-
-/// About `target` round tick values covering `[lo, hi]`.
-fn ticks(lo: f64, hi: f64, target: usize) -> Vec<f64> {
-    if !(lo.is_finite() && hi.is_finite()) || hi <= lo {
-        return vec![lo];
-    }
-    let raw = (hi - lo) / target.max(1) as f64;
-    let mag = 10f64.powf(raw.log10().floor());
-    let step = [1.0, 2.0, 2.5, 5.0, 10.0]
-        .iter()
-        .map(|m| m * mag)
-        .find(|s| *s >= raw)
-        .unwrap_or(10.0 * mag);
-    let first = (lo / step).ceil() as i64;
-    let last = (hi / step + 1e-9).floor() as i64;
-    (first..=last).map(|k| k as f64 * step).collect()
-}
-
-/// Fill colour of a cell code on maps (as `shieldc plot`'s scenario map).
-fn state_fill(code: u8) -> &'static str {
-    match code {
-        1 => "#ffe082",
-        2 => "#ffb74d",
-        3 => "#f4511e",
-        4 => "#b71c1c",
-        5 => "#f5f2e9",
-        6 => "#bdbdbd",
-        7 => "#263238",
-        8 => "#3f88d8",
-        _ => "#ff00ff",
-    }
-}
-
-/// The viridis-like ramp of `shieldc plot`, `u` in `[0, 1]`.
-fn ramp(u: f64) -> String {
-    const STOPS: [(f64, [f64; 3]); 5] = [
-        (0.00, [68.0, 1.0, 84.0]),
-        (0.25, [59.0, 82.0, 139.0]),
-        (0.50, [33.0, 145.0, 140.0]),
-        (0.75, [94.0, 201.0, 98.0]),
-        (1.00, [253.0, 231.0, 37.0]),
-    ];
-    let u = if u.is_finite() {
-        u.clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    let mut k = 0;
-    while k + 2 < STOPS.len() && u > STOPS[k + 1].0 {
-        k += 1;
-    }
-    let (a, ca) = STOPS[k];
-    let (b, cb) = STOPS[k + 1];
-    let f = ((u - a) / (b - a)).clamp(0.0, 1.0);
-    let c: Vec<u8> = (0..3)
-        .map(|i| (ca[i] + f * (cb[i] - ca[i])).round() as u8)
-        .collect();
-    format!("#{:02x}{:02x}{:02x}", c[0], c[1], c[2])
-}
+// The SVG helpers (number formatting, text, ticks, colour ramp, cell
+// colours) are the compiler's `plot` module's, so both sets of pictures share
+// one set of conventions.
 
 fn fmt_secs(t: Option<f64>) -> String {
     t.map_or("none".to_owned(), |t| format!("{t:.2} s"))
