@@ -22,8 +22,7 @@
 use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use forshield_runtime::table::{displacement_at, flight_count_for, Geometry};
-use forshield_runtime::writer::{self, RawFlight, RawWindow};
+use forshield_runtime::table::{displacement_at, flight_count_for};
 use forshield_runtime::{EnvModel, FlightStatus, Obs, Phase, Scratch, Shield, Table, Tank};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -32,37 +31,10 @@ use rand_chacha::ChaCha8Rng;
 // Synthetic tables
 // ---------------------------------------------------------------------------
 
-struct TWindow {
-    t0: f64,
-    t1: f64,
-    /// Sorted, unique.
-    cells: Vec<(i16, i16)>,
-}
-
-struct TFlight {
-    d: (i32, i32),
-    duration: f64,
-    t_end: f64,
-    windows: Vec<TWindow>,
-}
-
-fn geometry(rows: u32, cols: u32) -> Geometry {
-    Geometry {
-        rows,
-        cols,
-        cell_size: 10.0,
-        altitude: 10.0,
-        radius: 0.5,
-        guard_xy: 1.0,
-        guard_z: 0.5,
-        guard_v: 0.5,
-        guard_att: 0.1,
-        guard_psi: 0.1,
-        z_min: 5.0,
-        z_max: 15.0,
-        settle_max: 10.0,
-    }
-}
+// The synthetic-table helpers are the tests' (one copy).
+#[path = "../tests/common/mod.rs"]
+mod common;
+use common::{build, geometry, TFlight, TWindow};
 
 /// Line footprint: the position along the septic reference profile of
 /// MODEL.md, the cells of a 0.15-cell box around it per 0.1 s window.
@@ -107,40 +79,18 @@ fn line_flight(d: (i32, i32)) -> TFlight {
     }
     TFlight {
         d,
+        status: FlightStatus::Verified.code(),
         duration,
         t_end,
         windows,
     }
 }
 
-/// Lays out a table of verified flights with the runtime's encoder.
-fn build(name: &str, g: &Geometry, flights: &[TFlight]) -> Vec<u8> {
-    let raw: Vec<RawFlight> = flights
-        .iter()
-        .map(|f| RawFlight {
-            d: f.d,
-            status: FlightStatus::Verified,
-            duration: f.duration,
-            t_end: f.t_end,
-            windows: f
-                .windows
-                .iter()
-                .map(|w| RawWindow {
-                    t0: w.t0,
-                    t1: w.t1,
-                    cells: w.cells.clone(),
-                })
-                .collect(),
-        })
-        .collect();
-    writer::encode(name, g, &raw, b"", b"").expect("synthetic table encodes")
-}
-
 fn synthetic_table(rows: u32, cols: u32) -> Vec<u8> {
     let flights: Vec<TFlight> = (0..flight_count_for(rows, cols) as usize)
         .map(|i| line_flight(displacement_at(rows, cols, i).expect("index in range")))
         .collect();
-    build("bench", &geometry(rows, cols), &flights)
+    build("bench", &geometry(rows, cols), &flights, b"", b"")
 }
 
 // ---------------------------------------------------------------------------
