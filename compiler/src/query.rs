@@ -2,28 +2,28 @@
 //! that turns a parsed [`Scenario`] into the runtime's `EnvModel` and
 //! formats verdicts. The semantics live in the runtime (one owner).
 
-use crate::spec::Scenario;
+use crate::spec::{FireSpec, Scenario};
 use forshield_runtime::{EnvModel, Obs, QueryError, Reason, Scratch, Shield, Table, Verdict};
 use serde_json::{json, Value};
 
-/// The runtime's environment model for a scenario (borrows its kernel).
-pub fn env_model(s: &Scenario) -> Result<EnvModel<'_>, String> {
-    let mut mask = 0u16;
-    for &c in &s.fire.unsafe_states {
+/// The runtime's unsafe-state mask of a scenario's fire model (bit `k` set:
+/// cell code `k` is unsafe; obstacles always are).
+pub fn unsafe_mask(fire: &FireSpec) -> Result<u16, String> {
+    let mut mask = forshield_runtime::env::UNSAFE_OBSTACLE;
+    for &c in &fire.unsafe_states {
         if c >= 16 {
             return Err(format!("unsafe state code {c} out of range"));
         }
         mask |= 1 << c;
     }
-    mask |= forshield_runtime::env::UNSAFE_OBSTACLE;
-    EnvModel::new(
-        &s.fire.kernel,
-        s.fire.side,
-        s.fire.divisor,
-        s.fire.period,
-        mask,
-    )
-    .map_err(|e| format!("{e:?}"))
+    Ok(mask)
+}
+
+/// The runtime's environment model for a scenario (borrows its kernel).
+pub fn env_model(s: &Scenario) -> Result<EnvModel<'_>, String> {
+    let f = &s.fire;
+    EnvModel::new(&f.kernel, f.side, f.divisor, f.period, unsafe_mask(f)?)
+        .map_err(|e| format!("{e:?}"))
 }
 
 /// Human form of a verdict.

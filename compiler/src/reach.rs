@@ -447,6 +447,7 @@ fn try_step(
     prob: &FlightProblem,
     cfg: &ReachConfig,
     gens: &[[f64; 9]],
+    b: &[f64; 9],
     t0: f64,
     t1: f64,
 ) -> Result<(TubeStep, Vec<[f64; 9]>), StepFail> {
@@ -456,8 +457,7 @@ fn try_step(
     // relative error in `ERR`.
     let h = t1 - t0;
     let rf = reference_over(p, &prob.leg, Iv::new(t0, t1));
-    let b = zono_hull(gens);
-    let s = a_priori(p, &rf, &b, h.next_up()).ok_or(StepFail::Retry)?;
+    let s = a_priori(p, &rf, b, h.next_up()).ok_or(StepFail::Retry)?;
     let jac = MR::from_iv(&jacobian_iv(p, &rf, &s));
     if !jac.is_finite() {
         return Err(StepFail::Diverged);
@@ -490,8 +490,8 @@ fn try_step(
     for g in gens {
         new_gens.push(mv(&m.mid, g));
     }
-    let rb = mv(&m.rad, &b);
-    let ab = mv(&m.mid.abs(), &b);
+    let rb = mv(&m.rad, b);
+    let ab = mv(&m.mid.abs(), b);
     let err: [f64; 9] = core::array::from_fn(|i| rb[i] + ab[i] * ERR);
     for i in 0..9 {
         let r = err[i] * (1.0 + ERR) + TINY;
@@ -513,6 +513,8 @@ pub fn tube(prob: &FlightProblem, cfg: &ReachConfig) -> Tube {
             g
         })
         .collect();
+    // Box hull of the current zonotope, kept in step with `gens`.
+    let mut hull = zono_hull(&gens);
     let n_before = (big_t / cfg.step).ceil().max(1.0) as u64;
     let h_before = big_t / n_before as f64;
     let mut steps = Vec::new();
@@ -539,7 +541,7 @@ pub fn tube(prob: &FlightProblem, cfg: &ReachConfig) -> Tube {
         let mut fails = 0;
         while t < t1 {
             let t_next = if t + h >= t1 { t1 } else { t + h };
-            match try_step(prob, cfg, &gens, t, t_next) {
+            match try_step(prob, cfg, &gens, &hull, t, t_next) {
                 Ok((st, g)) => {
                     let z_ok = st.lo[2] >= prob.z_band.0 && st.hi[2] <= prob.z_band.1;
                     steps.push(st);
@@ -553,6 +555,7 @@ pub fn tube(prob: &FlightProblem, cfg: &ReachConfig) -> Tube {
                     }
                     gens = g;
                     reduce(&mut gens, cfg.max_generators);
+                    hull = zono_hull(&gens);
                     t = t_next;
                     h *= 2.0;
                 }
@@ -564,7 +567,7 @@ pub fn tube(prob: &FlightProblem, cfg: &ReachConfig) -> Tube {
             }
         }
         k += 1;
-        let bz = zono_hull(&gens);
+        let bz = hull;
         if !bz.iter().all(|x| x.is_finite()) {
             return done(Status::Unverified(Unverified::Diverged), t, steps, max_hw);
         }

@@ -69,10 +69,7 @@ impl World {
             )));
         }
         let kernel: &'static [u32] = Box::leak(scenario.fire.kernel.clone().into_boxed_slice());
-        let mut mask = 0u16;
-        for &c in &scenario.fire.unsafe_states {
-            mask |= 1 << c;
-        }
+        let mask = shieldc::query::unsafe_mask(&scenario.fire).map_err(Error::Input)?;
         let model = EnvModel::new(
             kernel,
             scenario.fire.side,
