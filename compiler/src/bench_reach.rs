@@ -35,9 +35,15 @@ pub struct ReachBench {
     pub verified: usize,
     pub threads: usize,
     pub runs: usize,
+    /// Reach computations per build: one per mirror class with `symmetry`.
+    pub tubes_computed: usize,
     pub wall_seconds: Vec<f64>,
     pub median_seconds: f64,
     pub max_seconds: f64,
+    /// The same builds with the mirror symmetry off, interleaved run by run
+    /// with the timed ones (same machine state): what the symmetry saves.
+    pub wall_seconds_no_symmetry: Vec<f64>,
+    pub median_seconds_no_symmetry: f64,
     pub per_flight: Vec<FlightBench>,
 }
 
@@ -97,14 +103,35 @@ pub fn run(
         _ => all,
     };
     let mut wall = Vec::new();
-    for _ in 0..if subset.is_some() { 0 } else { runs.max(1) } {
+    let mut wall_plain = Vec::new();
+    let plain = CompileConfig {
+        symmetry: false,
+        ..*cfg
+    };
+    let time = |c: &CompileConfig| {
         let t0 = Instant::now();
-        let f = compile::compile_flights(spec, cfg, &|| {});
+        let f = compile::compile_flights(spec, c, &|| {});
         std::hint::black_box(&f);
-        wall.push(t0.elapsed().as_secs_f64());
+        t0.elapsed().as_secs_f64()
+    };
+    for _ in 0..if subset.is_some() { 0 } else { runs.max(1) } {
+        wall.push(time(cfg));
+        if cfg.symmetry {
+            wall_plain.push(time(&plain));
+        }
     }
+    let median = |w: &[f64]| {
+        let mut v = w.to_vec();
+        v.sort_by(|a, b| a.total_cmp(b));
+        v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+    };
     let mut sorted = wall.clone();
-    sorted.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    sorted.sort_by(|a, b| a.total_cmp(b));
+    let tubes_computed = if cfg.symmetry {
+        (spec.grid.rows * spec.grid.cols) as usize
+    } else {
+        total_flights
+    };
     // Per-flight, single-threaded timings (one pass).
     let per_flight: Vec<FlightBench> = chosen
         .into_iter()
@@ -133,9 +160,12 @@ pub fn run(
         verified: per_flight.iter().filter(|f| f.verified).count(),
         threads: rayon::current_num_threads(),
         runs: wall.len(),
-        median_seconds: sorted.get(sorted.len() / 2).copied().unwrap_or(f64::NAN),
+        tubes_computed,
+        median_seconds: median(&wall),
         max_seconds: sorted.last().copied().unwrap_or(f64::NAN),
         wall_seconds: wall,
+        median_seconds_no_symmetry: median(&wall_plain),
+        wall_seconds_no_symmetry: wall_plain,
         per_flight,
     }
 }
@@ -146,9 +176,23 @@ pub fn format(b: &ReachBench) -> String {
     if b.runs > 0 {
         let _ = writeln!(
             s,
-            "{}: {} flights ({} verified), {} threads, {} runs: median {:.3} s, max {:.3} s",
-            b.spec, b.flights, b.verified, b.threads, b.runs, b.median_seconds, b.max_seconds
+            "{}: {} flights ({} verified) from {} reach computations, {} threads, {} runs: median {:.3} s, max {:.3} s",
+            b.spec,
+            b.flights,
+            b.verified,
+            b.tubes_computed,
+            b.threads,
+            b.runs,
+            b.median_seconds,
+            b.max_seconds
         );
+        if !b.wall_seconds_no_symmetry.is_empty() {
+            let _ = writeln!(
+                s,
+                "  same runs without the mirror symmetry ({} reach computations): median {:.3} s",
+                b.total_flights, b.median_seconds_no_symmetry
+            );
+        }
     } else {
         let us: f64 = b.per_flight.iter().map(|f| f.micros).sum();
         let est = us / b.flights.max(1) as f64 * b.total_flights as f64 / 1e6;

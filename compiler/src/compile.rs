@@ -8,12 +8,17 @@
 //! results are collected in displacement order, and every flight's
 //! computation is sequential and deterministic, so the output is bit-for-bit
 //! the same whatever the thread count.
+//!
+//! The loop's two mirror symmetries (`symmetry`) then cut the reach
+//! computations from `(2R-1)(2C-1)` to `R·C`: the tube to `(-dr, dc)` is the
+//! exact mirror image of the tube to `(dr, dc)`.
 
 use crate::flight::Flight;
 use crate::footprint::{self, FootprintConfig};
 use crate::model::{Leg, Params};
 use crate::reach::{self, FlightProblem, ReachConfig};
 use crate::spec::ShieldSpec;
+use crate::symmetry;
 use rayon::prelude::*;
 
 /// Compiler tuning; soundness does not depend on it.
@@ -22,6 +27,9 @@ pub struct CompileConfig {
     pub reach: ReachConfig,
     /// Longest footprint window (s).
     pub max_window: f64,
+    /// Compute one tube per mirror class and mirror it (exact; see
+    /// `symmetry`). Off only to measure what the symmetry saves.
+    pub symmetry: bool,
 }
 
 impl Default for CompileConfig {
@@ -29,6 +37,7 @@ impl Default for CompileConfig {
         CompileConfig {
             reach: ReachConfig::default(),
             max_window: 0.25,
+            symmetry: true,
         }
     }
 }
@@ -86,20 +95,38 @@ pub fn flight_problem(spec: &ShieldSpec, d: [i32; 2]) -> FlightProblem {
 
 /// Computes one flight: tube and footprint.
 pub fn compile_flight(spec: &ShieldSpec, cfg: &CompileConfig, d: [i32; 2]) -> Flight {
+    let (c, mirror) = if cfg.symmetry {
+        symmetry::canonical(d)
+    } else {
+        (d, symmetry::Mirror::NONE)
+    };
+    let tube = reach::tube(&flight_problem(spec, c), &cfg.reach);
+    assemble(spec, cfg, d, mirror, &tube)
+}
+
+/// The flight to `d` from the tube of its canonical displacement: the
+/// tube's boxes mirrored, then the footprint computed from them.
+fn assemble(
+    spec: &ShieldSpec,
+    cfg: &CompileConfig,
+    d: [i32; 2],
+    mirror: symmetry::Mirror,
+    tube: &reach::Tube,
+) -> Flight {
     let prob = flight_problem(spec, d);
-    let tube = reach::tube(&prob, &cfg.reach);
+    let steps = symmetry::mirror_steps(&tube.steps, mirror);
     let fp = FootprintConfig {
         cell_size: spec.grid.cell_size,
         radius: spec.drone.radius,
         max_window: cfg.max_window,
     };
-    let windows = footprint::windows(&fp, &tube.steps);
+    let windows = footprint::windows(&fp, &steps);
     Flight {
         d,
         duration: prob.leg.duration,
         status: tube.status,
         t_end: tube.t_end,
-        steps: tube.steps,
+        steps,
         windows,
     }
 }
@@ -111,12 +138,44 @@ pub fn compile_flights(
     cfg: &CompileConfig,
     progress: &(dyn Fn() + Sync),
 ) -> Vec<Flight> {
-    displacements(spec.grid.rows, spec.grid.cols)
-        .into_par_iter()
+    let all = displacements(spec.grid.rows, spec.grid.cols);
+    if !cfg.symmetry {
+        return all
+            .into_par_iter()
+            .map(|d| {
+                let f = compile_flight(spec, cfg, d);
+                progress();
+                f
+            })
+            .collect();
+    }
+    // Canonical displacements (dr, dc >= 0) in table order; the longest
+    // flights last, so give rayon the work longest-first for balance.
+    let canon: Vec<[i32; 2]> = all
+        .iter()
+        .copied()
+        .filter(|d| d[0] >= 0 && d[1] >= 0)
+        .rev()
+        .collect();
+    let tubes: Vec<reach::Tube> = canon
+        .par_iter()
+        .map(|&c| {
+            let t = reach::tube(&flight_problem(spec, c), &cfg.reach);
+            // One tube stands for up to four flights.
+            for _ in 0..(1 + (c[0] > 0) as u32) * (1 + (c[1] > 0) as u32) {
+                progress();
+            }
+            t
+        })
+        .collect();
+    let cols = spec.grid.cols as usize;
+    all.into_par_iter()
         .map(|d| {
-            let f = compile_flight(spec, cfg, d);
-            progress();
-            f
+            let (c, mirror) = symmetry::canonical(d);
+            // `canon` is reversed table order over the quadrant.
+            let k = canon.len() - 1 - (c[0] as usize * cols + c[1] as usize);
+            debug_assert_eq!(canon[k], c);
+            assemble(spec, cfg, d, mirror, &tubes[k])
         })
         .collect()
 }

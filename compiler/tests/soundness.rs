@@ -189,3 +189,41 @@ fn unverifiable_guard_fails_closed() {
     let flight = compile_flight(&spec, &CompileConfig::default(), [0, 1]);
     assert!(!flight.verified());
 }
+
+#[test]
+fn mirrored_tubes_match_direct_computations() {
+    // The mirror theorem (`shieldc::symmetry`) applied to the engine: the
+    // tube of a mirrored displacement computed directly is, up to rounding
+    // asymmetries of the interval library, the mirror image the compiler
+    // ships. A broken mirror map (a wrong component, a lost sign) differs by
+    // the tube's whole extent.
+    let spec = spec();
+    let with = CompileConfig::default();
+    let without = CompileConfig {
+        symmetry: false,
+        ..with
+    };
+    for d in [[-3, 2], [2, -1], [-1, -3], [0, -2], [-2, 0]] {
+        let a = compile_flight(&spec, &with, d);
+        let b = compile_flight(&spec, &without, d);
+        assert_eq!(a.status, b.status, "{d:?}");
+        assert_eq!(a.t_end, b.t_end, "{d:?}");
+        assert_eq!(a.steps.len(), b.steps.len(), "{d:?}");
+        for (s, t) in a.steps.iter().zip(&b.steps) {
+            assert_eq!((s.t0, s.t1), (t.t0, t.t1));
+            for i in 0..9 {
+                let tol = 1e-9 * (1.0 + s.hi[i].abs().max(s.lo[i].abs()));
+                assert!(
+                    (s.lo[i] - t.lo[i]).abs() <= tol && (s.hi[i] - t.hi[i]).abs() <= tol,
+                    "{d:?} at t = {}: component {i}: [{}, {}] vs [{}, {}]",
+                    s.t0,
+                    s.lo[i],
+                    s.hi[i],
+                    t.lo[i],
+                    t.hi[i]
+                );
+            }
+        }
+        assert_eq!(a.windows, b.windows, "{d:?}");
+    }
+}
