@@ -377,6 +377,43 @@ pub fn en(
     Ok(())
 }
 
+/// A rectangle of cells, rows `r0..=r1` and columns `c0..=c1`, inside the
+/// grid and never empty.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct Region {
+    pub r0: usize,
+    pub r1: usize,
+    pub c0: usize,
+    pub c1: usize,
+}
+
+impl Region {
+    /// The whole grid (`rows, cols >= 1`).
+    pub fn full(rows: usize, cols: usize) -> Region {
+        Region {
+            r0: 0,
+            r1: rows.saturating_sub(1),
+            c0: 0,
+            c1: cols.saturating_sub(1),
+        }
+    }
+
+    /// Grown by `k` cells on every side, clipped to the grid.
+    pub fn dilate(self, k: usize, rows: usize, cols: usize) -> Region {
+        Region {
+            r0: self.r0.saturating_sub(k),
+            r1: self.r1.saturating_add(k).min(rows.saturating_sub(1)),
+            c0: self.c0.saturating_sub(k),
+            c1: self.c1.saturating_add(k).min(cols.saturating_sub(1)),
+        }
+    }
+
+    /// The byte range of rows `r0..=r1` of a row-major grid.
+    pub fn rows_range(&self, cols: usize) -> core::ops::Range<usize> {
+        self.r0 * cols..(self.r1 + 1) * cols
+    }
+}
+
 /// `En` on inputs already checked: `src.len() == dst.len() == rows * cols`,
 /// codes valid (1..=8). Returns whether `src` holds any fire; when it holds
 /// none, `dst == src` (a fixed point). Never panics for any input of matching
@@ -388,29 +425,56 @@ pub(crate) fn en_raw(
     src: &[u8],
     dst: &mut [u8],
 ) -> bool {
+    en_region(model, rows, cols, src, dst, Region::full(rows, cols))
+}
+
+/// `En` computed only where it is asked for: `dst` is exact on the cells of
+/// `reg` and unspecified elsewhere (only rows `reg.r0..=reg.r1` are written).
+///
+/// Why: a single-goal query needs the future only on its flight's cells, and
+/// a cell's state at epoch `n` depends on epoch 0 only within `n` kernel
+/// radii, so the caller can shrink the region epoch by epoch instead of
+/// propagating the whole grid. The value of a cell reads the cells within the
+/// kernel's half-side `k` of it, so only fires in rows `r0 - k..=r1 + k` are
+/// visited. Returns whether those rows of `src` hold a fire; when they hold
+/// none, `dst == src` on `reg`.
+pub(crate) fn en_region(
+    model: &EnvModel<'_>,
+    rows: usize,
+    cols: usize,
+    src: &[u8],
+    dst: &mut [u8],
+    reg: Region,
+) -> bool {
     // Pass A: every FIRE/UNLIT cell becomes UNLIT, 6..=8 stay (codes are
     // ordered so that this is `max(code, UNLIT)`; the loop vectorises).
-    for (d, &s) in dst.iter_mut().zip(src) {
+    let band = reg.rows_range(cols);
+    for (d, &s) in dst[band.clone()].iter_mut().zip(&src[band]) {
         *d = s.max(UNLIT);
     }
     // Built on the first fire only: a grid without fire costs two passes.
     let mut taps: Option<Option<Taps>> = None;
     let mut any_fire = false;
     // Pass B: only cells a fire can reach may end up burning. For each fire,
-    // visit the cells its non-zero kernel weights reach and evaluate them.
-    // A cell evaluated to UNLIT may be evaluated again by another fire, which
-    // gives the same value. Fires are found eight codes at a time (SWAR): for
-    // a code x in 1..=8, x + 0x7B has its high bit clear exactly when x <= 4,
-    // and no carry crosses into the next byte; most words hold no fire.
+    // visit the cells of `reg` its non-zero kernel weights reach and evaluate
+    // them. A cell evaluated to UNLIT may be evaluated again by another fire,
+    // which gives the same value. Fires are found eight codes at a time
+    // (SWAR): for a code x in 1..=8, x + 0x7B has its high bit clear exactly
+    // when x <= 4, and no carry crosses into the next byte; most words hold
+    // no fire.
     const LANES: usize = 8;
     let mut fire = |at: usize, dst: &mut [u8]| {
         let (r, c) = (at / cols, at % cols);
         match taps.get_or_insert_with(|| Taps::of(model)) {
-            Some(t) => t.scatter(rows, cols, src, dst, r, c),
-            None => scatter_dense(model, rows, cols, src, dst, r, c),
+            Some(t) => t.scatter(reg, cols, src, dst, r, c),
+            None => scatter_dense(model, rows, cols, src, dst, reg, r, c),
         }
     };
-    let words = src.chunks_exact(LANES);
+    let k = (model.side / 2) as usize;
+    let scan = reg.dilate(k, rows, cols).rows_range(cols);
+    let base0 = scan.start;
+    let scanned = &src[scan];
+    let words = scanned.chunks_exact(LANES);
     let tail = words.remainder();
     for (wi, word) in words.enumerate() {
         let mut w = [0u8; LANES];
@@ -422,11 +486,14 @@ pub(crate) fn en_raw(
         }
         any_fire = true;
         while bits != 0 {
-            fire(wi * LANES + (bits.trailing_zeros() / 8) as usize, dst);
+            fire(
+                base0 + wi * LANES + (bits.trailing_zeros() / 8) as usize,
+                dst,
+            );
             bits &= bits - 1;
         }
     }
-    let base = src.len() - tail.len();
+    let base = base0 + scanned.len() - tail.len();
     for (o, &x) in tail.iter().enumerate() {
         if x.wrapping_sub(1) < FIRE4 {
             any_fire = true;
@@ -469,13 +536,17 @@ impl Taps {
     }
 
     #[inline]
-    fn scatter(&self, rows: usize, cols: usize, src: &[u8], dst: &mut [u8], r: usize, c: usize) {
+    fn scatter(&self, reg: Region, cols: usize, src: &[u8], dst: &mut [u8], r: usize, c: usize) {
         // Target (i, j) reads (r, c) through tap (da, db) when
-        // r = i + da and c = j + db.
+        // r = i + da and c = j + db. Targets outside `reg` are not needed;
+        // `reg` lies inside the grid, so every source read below that is
+        // inside the grid is in bounds.
+        let rows = src.len() / cols.max(1);
         let taps = &self.list[..self.len];
         for &(da, db, _) in taps {
             let (i, j) = (r as isize - da as isize, c as isize - db as isize);
-            if i < 0 || j < 0 || i >= rows as isize || j >= cols as isize {
+            if i < reg.r0 as isize || j < reg.c0 as isize || i > reg.r1 as isize || j > reg.c1 as isize
+            {
                 continue;
             }
             let t = i as usize * cols + j as usize;
@@ -512,12 +583,14 @@ fn level(v: u64, divisor: u64) -> u8 {
 
 /// Scatter of one fire for kernels with more than [`Taps::MAX`] non-zero
 /// weights.
+#[allow(clippy::too_many_arguments)]
 fn scatter_dense(
     model: &EnvModel<'_>,
     rows: usize,
     cols: usize,
     src: &[u8],
     dst: &mut [u8],
+    reg: Region,
     r: usize,
     c: usize,
 ) {
@@ -531,7 +604,7 @@ fn scatter_dense(
         let Some(i) = (r + k).checked_sub(a) else {
             continue;
         };
-        if i >= rows {
+        if i < reg.r0 || i > reg.r1 {
             continue;
         }
         for b in 0..side {
@@ -541,7 +614,7 @@ fn scatter_dense(
             let Some(j) = (c + k).checked_sub(b) else {
                 continue;
             };
-            if j >= cols {
+            if j < reg.c0 || j > reg.c1 {
                 continue;
             }
             let t = i * cols + j;
@@ -660,4 +733,68 @@ pub fn format_map_row(codes: &[u8], out: &mut [u8]) -> Option<usize> {
         n += 1;
     }
     Some(n)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// The restricted `En` chain the single-goal query uses (region grown by
+    /// one kernel half-side per epoch still to go) agrees with the full `En`
+    /// on every cell it promises, for random grids, kernels and regions.
+    #[test]
+    fn restricted_propagation_is_exact_where_promised() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        let mut kernel_buf = [0u32; 25];
+        for case in 0..3000 {
+            let rows = rng.random_range(1..=12usize);
+            let cols = rng.random_range(1..=12usize);
+            let side = [1u32, 3, 5][case % 3];
+            let kernel = &mut kernel_buf[..(side * side) as usize];
+            for w in kernel.iter_mut() {
+                *w = if rng.random_bool(0.5) { rng.random_range(0..5) } else { 0 };
+            }
+            let divisor = rng.random_range(1..=6);
+            let model = EnvModel::new(kernel, side, divisor, 1.0, UNSAFE_OBSTACLE).unwrap();
+            let grid: [u8; 144] = core::array::from_fn(|_| {
+                if rng.random_bool(0.3) {
+                    rng.random_range(1..=4)
+                } else {
+                    rng.random_range(5..=8)
+                }
+            });
+            let grid = &grid[..rows * cols];
+            let r0 = rng.random_range(0..rows);
+            let c0 = rng.random_range(0..cols);
+            let target = Region {
+                r0,
+                r1: rng.random_range(r0..rows),
+                c0,
+                c1: rng.random_range(c0..cols),
+            };
+            let goal = rng.random_range(1..=5u32);
+            let k = (side / 2) as usize;
+            let mut full = [[0u8; 144]; 6];
+            let mut part = [[0u8; 144]; 6];
+            full[0][..rows * cols].copy_from_slice(grid);
+            part[0][..rows * cols].copy_from_slice(grid);
+            for n in 1..=goal as usize {
+                let (a, b) = full.split_at_mut(n);
+                en_raw(&model, rows, cols, &a[n - 1][..rows * cols], &mut b[0][..rows * cols]);
+                let reg = target.dilate(k * (goal as usize - n), rows, cols);
+                let (a, b) = part.split_at_mut(n);
+                en_region(&model, rows, cols, &a[n - 1][..rows * cols], &mut b[0][..rows * cols], reg);
+                for r in reg.r0..=reg.r1 {
+                    for c in reg.c0..=reg.c1 {
+                        assert_eq!(
+                            part[n][r * cols + c],
+                            full[n][r * cols + c],
+                            "case {case}: epoch {n}, cell ({r}, {c}), region {reg:?}"
+                        );
+                    }
+                }
+            }
+        }
+    }
 }

@@ -40,7 +40,7 @@
 
 use core::fmt;
 
-use crate::env::{self, CellState, EnvError, EnvModel, Tank};
+use crate::env::{self, CellState, EnvError, EnvModel, Region, Tank};
 use crate::table::{FlightStatus, FlightView, Table};
 
 /// Time since the last environment transition.
@@ -302,10 +302,16 @@ struct Prop<'q> {
     slots: &'q mut [u8],
     /// Highest epoch computed (0: only the input grid).
     last: u32,
-    /// `En(epoch last) == epoch last`: every later epoch equals it.
+    /// `En(epoch last) == epoch last` (on the cells computed): every later
+    /// epoch equals it there.
     fixed: bool,
     /// Highest epoch the slots can hold.
     cap: u32,
+    /// Cells needed at epoch `goal`; `None`: the whole grid at every epoch.
+    /// Epoch `n <= goal` is exact on `target` grown by `(goal - n)` kernel
+    /// half-sides (all that epoch `goal` on `target` depends on) and
+    /// unspecified elsewhere.
+    target: Option<(Region, u32)>,
 }
 
 impl<'q> Prop<'q> {
@@ -330,11 +336,41 @@ impl<'q> Prop<'q> {
             last: 0,
             fixed: false,
             cap,
+            target: None,
+        }
+    }
+
+    /// A propagation that only needs the cells of `target` up to epoch
+    /// `goal` (a single-goal query: its flight's cells and epochs).
+    fn restricted(mut self, target: Region, goal: u32) -> Prop<'q> {
+        self.target = Some((target, goal));
+        self
+    }
+
+    /// Where epoch `n` must be exact.
+    fn region(&self, n: u32) -> Region {
+        match self.target {
+            None => Region::full(self.rows, self.cols),
+            Some((reg, goal)) => {
+                let k = (self.model.side() / 2) as usize;
+                let steps = goal.saturating_sub(n) as usize;
+                reg.dilate(k.saturating_mul(steps), self.rows, self.cols)
+            }
         }
     }
 
     /// Makes epochs `0..=n` available (or a fixed point before `n`).
     fn ensure(&mut self, n: u32) -> Result<(), QueryError> {
+        if let Some((_, goal)) = self.target {
+            if n > goal {
+                // Not needed by the queries (they never look past their
+                // flight), but never answer from cells left unspecified:
+                // start over on the whole grid.
+                self.target = None;
+                self.last = 0;
+                self.fixed = false;
+            }
+        }
         while self.last < n && !self.fixed {
             let e = self.last as usize;
             if self.last >= self.cap {
@@ -344,6 +380,7 @@ impl<'q> Prop<'q> {
                 });
             }
             let rc = self.rc;
+            let reg = self.region(self.last + 1);
             // Epoch e + 1 goes to slots[e*rc..], epoch e (if e >= 1) is just before.
             let (head, tail) = self.slots.split_at_mut(e * rc);
             let src: &[u8] = if e == 0 {
@@ -352,8 +389,11 @@ impl<'q> Prop<'q> {
                 &head[(e - 1) * rc..]
             };
             let dst = &mut tail[..rc];
-            let any_fire = env::en_raw(self.model, self.rows, self.cols, src, dst);
-            if !any_fire || *dst == *src {
+            let any_fire = env::en_region(self.model, self.rows, self.cols, src, dst, reg);
+            // Equal on the rows of `reg` implies equal on `reg`, where both
+            // epochs are exact; later regions are smaller.
+            let band = reg.rows_range(self.cols);
+            if !any_fire || dst[band.clone()] == src[band] {
                 self.fixed = true;
             } else {
                 self.last += 1;
@@ -507,10 +547,11 @@ impl<'t, 'm> Shield<'t, 'm> {
             return Ok(Verdict::Unsafe(Reason::Unverified { status }));
         }
         let period = self.model.period();
-        let mut prop = Prop::new(&self.model, rows as usize, cols as usize, grid, scratch.buf);
+        let hi = epoch_span(obs.phase, period, 0.0, flight.t_end()).1;
+        let mut prop = Prop::new(&self.model, rows as usize, cols as usize, grid, scratch.buf)
+            .restricted(flight_region(&flight, start, rows, cols), hi);
         let inside = bbox_inside(&flight, start, rows, cols);
         if inside {
-            let hi = epoch_span(obs.phase, period, 0.0, flight.t_end()).1;
             prop.ensure(hi)?;
             if fast_direct(&flight, start, cols, hi, &prop) {
                 return Ok(Verdict::Safe);
@@ -568,6 +609,23 @@ impl<'t, 'm> Shield<'t, 'm> {
         }
         Ok(count)
     }
+}
+
+/// The flight's union bounding box translated to `start` and clipped to the
+/// grid: every cell of the grid a window of the flight can name. Contains
+/// `start` (so it is never empty, even for a corrupt-but-valid bbox).
+fn flight_region(flight: &FlightView<'_>, start: (i32, i32), rows: u32, cols: u32) -> Region {
+    let b = flight.bbox();
+    let clip = |lo: i32, hi: i32, at: i32, n: u32| {
+        let top = n as i32 - 1;
+        (
+            lo.saturating_add(at).clamp(0, top).min(at) as usize,
+            hi.saturating_add(at).clamp(0, top).max(at) as usize,
+        )
+    };
+    let (r0, r1) = clip(b.dr_min, b.dr_max, start.0, rows);
+    let (c0, c1) = clip(b.dc_min, b.dc_max, start.1, cols);
+    Region { r0, r1, c0, c1 }
 }
 
 /// Whether the flight's union bounding box, translated to `start`, lies in
