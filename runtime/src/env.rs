@@ -466,8 +466,8 @@ pub(crate) fn en_region(
     let mut fire = |at: usize, dst: &mut [u8]| {
         let (r, c) = (at / cols, at % cols);
         match taps.get_or_insert_with(|| Taps::of(model)) {
-            Some(t) => t.scatter(reg, cols, src, dst, r, c),
-            None => scatter_dense(model, rows, cols, src, dst, reg, r, c),
+            Some(t) => t.scatter(reg, cols, src, dst, r, c, &mut |_| {}),
+            None => scatter_dense(model, rows, cols, src, dst, reg, r, c, &mut |_| {}),
         }
     };
     let k = (model.side / 2) as usize;
@@ -503,24 +503,124 @@ pub(crate) fn en_region(
     any_fire
 }
 
+/// Writes the index of every fire of `src` inside `reg` to `out` (two bytes
+/// each, little-endian; grids of at most 65,536 cells) and returns how many.
+/// `out` holds at least `2 * rows * cols` bytes.
+pub(crate) fn collect_fires(src: &[u8], cols: usize, reg: Region, out: &mut [u8]) -> usize {
+    let mut n = 0;
+    let mut push = |at: usize| {
+        if let Some(slot) = out.get_mut(2 * n..2 * n + 2) {
+            slot.copy_from_slice(&(at as u16).to_le_bytes());
+            n += 1;
+        }
+    };
+    // Whole rows are scanned eight codes at a time (see `en_region`); fires
+    // in the rows but outside the columns are dropped.
+    const LANES: usize = 8;
+    let base0 = reg.r0 * cols;
+    let band = &src[base0..(reg.r1 + 1) * cols];
+    let words = band.chunks_exact(LANES);
+    let tail = words.remainder();
+    let mut keep = |at: usize| {
+        let c = at % cols;
+        if c >= reg.c0 && c <= reg.c1 {
+            push(at);
+        }
+    };
+    for (wi, word) in words.enumerate() {
+        let mut w = [0u8; LANES];
+        w.copy_from_slice(word);
+        let mut bits =
+            !u64::from_le_bytes(w).wrapping_add(0x7B7B_7B7B_7B7B_7B7B) & 0x8080_8080_8080_8080;
+        while bits != 0 {
+            keep(base0 + wi * LANES + (bits.trailing_zeros() / 8) as usize);
+            bits &= bits - 1;
+        }
+    }
+    let base = base0 + band.len() - tail.len();
+    for (o, &x) in tail.iter().enumerate() {
+        if x.wrapping_sub(1) < FIRE4 {
+            keep(base + o);
+        }
+    }
+    n
+}
+
+/// [`en_region`] driven by a list of the fires of `src` instead of a scan:
+/// `fires` (as written by [`collect_fires`]) must hold every fire of `src`
+/// inside `reg` grown by the kernel's half-side. Writes the fires of `dst`
+/// inside `reg` to `out` in the same format and returns their number, so the
+/// next step needs no scan either: a cell can only burn if a tap reads a
+/// fire, and then that fire's scatter visits it.
+///
+/// Why: the scan of every epoch was the larger part of a spreading-fire
+/// query; a list costs in proportion to the fires alone.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn en_listed(
+    model: &EnvModel<'_>,
+    rows: usize,
+    cols: usize,
+    src: &[u8],
+    dst: &mut [u8],
+    reg: Region,
+    fires: &[u8],
+    out: &mut [u8],
+    taps: Option<&Taps>,
+) -> usize {
+    // Pass A on `reg`'s rows: a copy, then the fires (the only codes that
+    // `max(code, UNLIT)` changes) to UNLIT.
+    let band = reg.r0 * cols..(reg.r1 + 1) * cols;
+    dst[band.clone()].copy_from_slice(&src[band.clone()]);
+    let index = |f: &[u8]| u16::from_le_bytes([f[0], f[1]]) as usize;
+    for f in fires.chunks_exact(2) {
+        let at = index(f);
+        if band.contains(&at) {
+            dst[at] = UNLIT;
+        }
+    }
+    let mut n = 0;
+    let mut push = |at: usize| {
+        if let Some(slot) = out.get_mut(2 * n..2 * n + 2) {
+            slot.copy_from_slice(&(at as u16).to_le_bytes());
+            n += 1;
+        }
+    };
+    for f in fires.chunks_exact(2) {
+        let at = index(f);
+        if at >= src.len() {
+            continue;
+        }
+        let (r, c) = (at / cols, at % cols);
+        match taps {
+            Some(t) => t.scatter(reg, cols, src, dst, r, c, &mut push),
+            None => scatter_dense(model, rows, cols, src, dst, reg, r, c, &mut push),
+        }
+    }
+    n
+}
+
 /// The non-zero weights of a small kernel as `(da, db, w)` offsets from the
 /// centre, so that a fire touches only cells it can influence.
-struct Taps {
+pub(crate) struct Taps {
     list: [(i16, i16, u32); Taps::MAX],
     len: usize,
     divisor: u64,
+    /// Largest `|da|` or `|db|` of the list.
+    reach: usize,
 }
 
 impl Taps {
     const MAX: usize = 25;
 
-    fn of(model: &EnvModel<'_>) -> Option<Taps> {
+    /// `None` for kernels with more than [`Taps::MAX`] non-zero weights.
+    pub(crate) fn of(model: &EnvModel<'_>) -> Option<Taps> {
         let side = model.side as usize;
         let k = (side / 2) as isize;
         let mut t = Taps {
             list: [(0, 0, 0); Taps::MAX],
             len: 0,
             divisor: model.divisor as u64,
+            reach: 0,
         };
         for (i, &w) in model.kernel.iter().enumerate() {
             if w == 0 {
@@ -531,12 +631,23 @@ impl Taps {
             let (da, db) = ((i / side) as isize - k, (i % side) as isize - k);
             *slot = (i16::try_from(da).ok()?, i16::try_from(db).ok()?, w);
             t.len += 1;
+            t.reach = t.reach.max(da.unsigned_abs()).max(db.unsigned_abs());
         }
         Some(t)
     }
 
     #[inline]
-    fn scatter(&self, reg: Region, cols: usize, src: &[u8], dst: &mut [u8], r: usize, c: usize) {
+    #[allow(clippy::too_many_arguments)]
+    fn scatter(
+        &self,
+        reg: Region,
+        cols: usize,
+        src: &[u8],
+        dst: &mut [u8],
+        r: usize,
+        c: usize,
+        push: &mut impl FnMut(usize),
+    ) {
         // Target (i, j) reads (r, c) through tap (da, db) when
         // r = i + da and c = j + db. Targets outside `reg` are not needed;
         // `reg` lies inside the grid, so every source read below that is
@@ -545,7 +656,10 @@ impl Taps {
         let taps = &self.list[..self.len];
         for &(da, db, _) in taps {
             let (i, j) = (r as isize - da as isize, c as isize - db as isize);
-            if i < reg.r0 as isize || j < reg.c0 as isize || i > reg.r1 as isize || j > reg.c1 as isize
+            if i < reg.r0 as isize
+                || j < reg.c0 as isize
+                || i > reg.r1 as isize
+                || j > reg.c1 as isize
             {
                 continue;
             }
@@ -554,6 +668,21 @@ impl Taps {
                 continue;
             }
             let mut v: u64 = 0;
+            // Away from the grid's edges every tap reads inside it: no
+            // per-tap bounds test.
+            let m = self.reach as isize;
+            if i >= m && j >= m && i + m < rows as isize && j + m < cols as isize {
+                for &(ea, eb, w) in taps {
+                    let s = src[(t as isize + ea as isize * cols as isize + eb as isize) as usize];
+                    v += w as u64 * if s <= FIRE4 { s as u64 } else { 0 };
+                }
+                let new = level(v, self.divisor);
+                dst[t] = new;
+                if new != UNLIT {
+                    push(t);
+                }
+                continue;
+            }
             for &(ea, eb, w) in taps {
                 let (y, x) = (i + ea as isize, j + eb as isize);
                 if y < 0 || x < 0 || y >= rows as isize || x >= cols as isize {
@@ -562,7 +691,11 @@ impl Taps {
                 let s = src[y as usize * cols + x as usize];
                 v += w as u64 * if s <= FIRE4 { s as u64 } else { 0 };
             }
-            dst[t] = level(v, self.divisor);
+            let new = level(v, self.divisor);
+            dst[t] = new;
+            if new != UNLIT {
+                push(t);
+            }
         }
     }
 }
@@ -593,6 +726,7 @@ fn scatter_dense(
     reg: Region,
     r: usize,
     c: usize,
+    push: &mut impl FnMut(usize),
 ) {
     let side = model.side as usize;
     let k = side / 2;
@@ -619,7 +753,11 @@ fn scatter_dense(
             }
             let t = i * cols + j;
             if dst[t] == UNLIT {
-                dst[t] = evaluate(kernel, side, divisor, rows, cols, src, i, j);
+                let new = evaluate(kernel, side, divisor, rows, cols, src, i, j);
+                dst[t] = new;
+                if new != UNLIT {
+                    push(t);
+                }
             }
         }
     }
@@ -746,14 +884,19 @@ mod tests {
     #[test]
     fn restricted_propagation_is_exact_where_promised() {
         let mut rng = rand::rngs::StdRng::seed_from_u64(11);
-        let mut kernel_buf = [0u32; 25];
+        let mut kernel_buf = [0u32; 49];
         for case in 0..3000 {
             let rows = rng.random_range(1..=12usize);
             let cols = rng.random_range(1..=12usize);
-            let side = [1u32, 3, 5][case % 3];
+            // Side 7 with dense weights takes the path for more than Taps::MAX taps.
+            let side = [1u32, 3, 5, 7][case % 4];
             let kernel = &mut kernel_buf[..(side * side) as usize];
             for w in kernel.iter_mut() {
-                *w = if rng.random_bool(0.5) { rng.random_range(0..5) } else { 0 };
+                *w = if rng.random_bool(0.5) {
+                    rng.random_range(0..5)
+                } else {
+                    0
+                };
             }
             let divisor = rng.random_range(1..=6);
             let model = EnvModel::new(kernel, side, divisor, 1.0, UNSAFE_OBSTACLE).unwrap();
@@ -777,20 +920,60 @@ mod tests {
             let k = (side / 2) as usize;
             let mut full = [[0u8; 144]; 6];
             let mut part = [[0u8; 144]; 6];
+            let mut listed = [[0u8; 144]; 6];
             full[0][..rows * cols].copy_from_slice(grid);
             part[0][..rows * cols].copy_from_slice(grid);
+            listed[0][..rows * cols].copy_from_slice(grid);
+            let (mut cur, mut next) = ([0u8; 288], [0u8; 288]);
+            let mut nf = collect_fires(
+                grid,
+                cols,
+                target.dilate(k * goal as usize, rows, cols),
+                &mut cur,
+            );
             for n in 1..=goal as usize {
                 let (a, b) = full.split_at_mut(n);
-                en_raw(&model, rows, cols, &a[n - 1][..rows * cols], &mut b[0][..rows * cols]);
+                en_raw(
+                    &model,
+                    rows,
+                    cols,
+                    &a[n - 1][..rows * cols],
+                    &mut b[0][..rows * cols],
+                );
                 let reg = target.dilate(k * (goal as usize - n), rows, cols);
                 let (a, b) = part.split_at_mut(n);
-                en_region(&model, rows, cols, &a[n - 1][..rows * cols], &mut b[0][..rows * cols], reg);
+                en_region(
+                    &model,
+                    rows,
+                    cols,
+                    &a[n - 1][..rows * cols],
+                    &mut b[0][..rows * cols],
+                    reg,
+                );
+                let (a, b) = listed.split_at_mut(n);
+                nf = en_listed(
+                    &model,
+                    rows,
+                    cols,
+                    &a[n - 1][..rows * cols],
+                    &mut b[0][..rows * cols],
+                    reg,
+                    &cur[..2 * nf],
+                    &mut next,
+                    Taps::of(&model).as_ref(),
+                );
+                core::mem::swap(&mut cur, &mut next);
                 for r in reg.r0..=reg.r1 {
                     for c in reg.c0..=reg.c1 {
                         assert_eq!(
                             part[n][r * cols + c],
                             full[n][r * cols + c],
                             "case {case}: epoch {n}, cell ({r}, {c}), region {reg:?}"
+                        );
+                        assert_eq!(
+                            listed[n][r * cols + c],
+                            full[n][r * cols + c],
+                            "listed, case {case}: epoch {n}, cell ({r}, {c}), region {reg:?}"
                         );
                     }
                 }

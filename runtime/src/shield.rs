@@ -254,7 +254,8 @@ pub fn epoch_span(phase: Phase, period: f64, t0: f64, t1: f64) -> (u32, u32) {
 ///
 /// Layout: `rows * cols` bytes per slot; slot 0 holds the per-cell first
 /// unsafe epoch (used by [`safe_goals`]), slot `n >= 1` holds epoch `n`
-/// (epoch 0 is the caller's grid).
+/// (epoch 0 is the caller's grid), and the last four slots hold two lists of
+/// fire positions, so that no epoch after the first needs a scan for fires.
 #[derive(Debug)]
 pub struct Scratch<'s> {
     buf: &'s mut [u8],
@@ -274,16 +275,24 @@ impl<'s> Scratch<'s> {
     }
 
     /// Bytes any query on `table` with `model` may need (known or unknown
-    /// phase): `(max_epoch + 1) * rows * cols`, where `max_epoch` is the last
-    /// epoch the longest verified tube can reach with an unknown phase.
+    /// phase): `(max_epoch + 1 + 4) * rows * cols`, where `max_epoch` is the
+    /// last epoch the longest verified tube can reach with an unknown phase
+    /// (one slot per epoch, plus two lists of fire positions of two bytes
+    /// per cell).
     /// Saturates at `usize::MAX` (then no scratch is large enough and queries
     /// fail closed).
     pub fn required_len(table: &Table<'_>, model: &EnvModel<'_>) -> usize {
         let rc = table.rows() as usize * table.cols() as usize;
         let max_epoch = epoch_span(Phase::Unknown, model.period(), 0.0, table.max_t_end()).1;
-        (max_epoch as usize).saturating_add(1).saturating_mul(rc)
+        (max_epoch as usize)
+            .saturating_add(1 + FIRE_LISTS)
+            .saturating_mul(rc)
     }
 }
+
+/// Slots (of `rows * cols` bytes) taken by the two fire lists at the end of
+/// the scratch.
+const FIRE_LISTS: usize = 4;
 
 /// Marks "not unsafe in any epoch computed" in the first-unsafe summary.
 const NEVER: u8 = u8::MAX;
@@ -300,6 +309,16 @@ struct Prop<'q> {
     summary: &'q mut [u8],
     /// Slots 1.. of the scratch: epoch `n` at `(n - 1) * rc`.
     slots: &'q mut [u8],
+    /// Two lists of fire positions (`2 * rc` bytes each) at the end of the
+    /// scratch: the first holds the `listed` fires of epoch `last` inside
+    /// `region(last + 1)` grown by the kernel's half-side, the second
+    /// receives the next epoch's. Empty if the scratch has no room or the
+    /// grid is too large for two-byte positions: then every epoch is scanned.
+    lists: &'q mut [u8],
+    /// Fires in the current list (`usize::MAX`: not collected yet).
+    listed: usize,
+    /// The kernel's taps, built once per query on the first fire list.
+    taps: Option<Option<env::Taps>>,
     /// Highest epoch computed (0: only the input grid).
     last: u32,
     /// `En(epoch last) == epoch last` (on the cells computed): every later
@@ -323,6 +342,13 @@ impl<'q> Prop<'q> {
         buf: &'q mut [u8],
     ) -> Prop<'q> {
         let rc = rows * cols;
+        let list_len = FIRE_LISTS * rc;
+        let (buf, lists) = if rc <= 1 << 16 && buf.len() >= rc + list_len {
+            let at = buf.len() - list_len;
+            buf.split_at_mut(at)
+        } else {
+            (buf, &mut [][..])
+        };
         let (summary, slots) = buf.split_at_mut(rc.min(buf.len()));
         let cap = u32::try_from(slots.len() / rc).unwrap_or(u32::MAX);
         Prop {
@@ -333,6 +359,9 @@ impl<'q> Prop<'q> {
             grid,
             summary,
             slots,
+            lists,
+            listed: usize::MAX,
+            taps: None,
             last: 0,
             fixed: false,
             cap,
@@ -369,6 +398,7 @@ impl<'q> Prop<'q> {
                 self.target = None;
                 self.last = 0;
                 self.fixed = false;
+                self.listed = usize::MAX;
             }
         }
         while self.last < n && !self.fixed {
@@ -389,7 +419,36 @@ impl<'q> Prop<'q> {
                 &head[(e - 1) * rc..]
             };
             let dst = &mut tail[..rc];
-            let any_fire = env::en_region(self.model, self.rows, self.cols, src, dst, reg);
+            let any_fire = if self.lists.is_empty() {
+                env::en_region(self.model, self.rows, self.cols, src, dst, reg)
+            } else {
+                // The fires of epoch e inside reg(e + 1) grown by k: for
+                // epoch 0 by a scan, later from the previous step's output.
+                let k = (self.model.side() / 2) as usize;
+                let (cur, next) = self.lists.split_at_mut(2 * rc);
+                if self.listed == usize::MAX {
+                    self.listed = env::collect_fires(
+                        src,
+                        self.cols,
+                        reg.dilate(k, self.rows, self.cols),
+                        cur,
+                    );
+                }
+                let fires = &cur[..2 * self.listed];
+                let model = self.model;
+                let taps = self
+                    .taps
+                    .get_or_insert_with(|| env::Taps::of(model))
+                    .as_ref();
+                let n = env::en_listed(
+                    self.model, self.rows, self.cols, src, dst, reg, fires, next, taps,
+                );
+                let any = self.listed > 0;
+                // The new list becomes the current one.
+                cur[..2 * n].copy_from_slice(&next[..2 * n]);
+                self.listed = n;
+                any
+            };
             // Equal on the rows of `reg` implies equal on `reg`, where both
             // epochs are exact; later regions are smaller.
             let band = reg.rows_range(self.cols);

@@ -304,10 +304,11 @@ fn epoch_span_boundaries() {
 fn static_fire_needs_little_scratch_but_size_rule_is_fixed() {
     let bytes = line_table(2, 2, &[]);
     let table = Table::from_bytes(&bytes).unwrap();
-    // Period 0.25 s: t_end 1 s spans epochs up to 5 with an unknown phase.
+    // Period 0.25 s: t_end 1 s spans epochs up to 5 with an unknown phase;
+    // one slot per epoch 0..=5 plus four for the two fire lists.
     let model = EnvModel::new(&IDENTITY, 3, 1, 0.25, UNSAFE_OBSTACLE).unwrap();
     let need = Scratch::required_len(&table, &model);
-    assert_eq!(need, (5 + 1) * 4);
+    assert_eq!(need, (5 + 1 + 4) * 4);
     let g = grid(&["4 .", ". #"]);
     let mut buf = vec![0u8; need];
     let v = shield::check(
