@@ -601,6 +601,7 @@ pub(crate) fn en_listed(
 
 /// The non-zero weights of a small kernel as `(da, db, w)` offsets from the
 /// centre, so that a fire touches only cells it can influence.
+#[derive(Clone, Copy, Debug)]
 pub(crate) struct Taps {
     list: [(i16, i16, u32); Taps::MAX],
     len: usize,

@@ -317,8 +317,8 @@ struct Prop<'q> {
     lists: &'q mut [u8],
     /// Fires in the current list (`usize::MAX`: not collected yet).
     listed: usize,
-    /// The kernel's taps, built once per query on the first fire list.
-    taps: Option<Option<env::Taps>>,
+    /// The kernel's taps (`None`: too many for the list form).
+    taps: Option<&'q env::Taps>,
     /// Highest epoch computed (0: only the input grid).
     last: u32,
     /// `En(epoch last) == epoch last` (on the cells computed): every later
@@ -340,6 +340,7 @@ impl<'q> Prop<'q> {
         cols: usize,
         grid: &'q [u8],
         buf: &'q mut [u8],
+        taps: Option<&'q env::Taps>,
     ) -> Prop<'q> {
         let rc = rows * cols;
         let list_len = FIRE_LISTS * rc;
@@ -361,7 +362,7 @@ impl<'q> Prop<'q> {
             slots,
             lists,
             listed: usize::MAX,
-            taps: None,
+            taps,
             last: 0,
             fixed: false,
             cap,
@@ -435,13 +436,8 @@ impl<'q> Prop<'q> {
                     );
                 }
                 let fires = &cur[..2 * self.listed];
-                let model = self.model;
-                let taps = self
-                    .taps
-                    .get_or_insert_with(|| env::Taps::of(model))
-                    .as_ref();
                 let n = env::en_listed(
-                    self.model, self.rows, self.cols, src, dst, reg, fires, next, taps,
+                    self.model, self.rows, self.cols, src, dst, reg, fires, next, self.taps,
                 );
                 let any = self.listed > 0;
                 // The new list becomes the current one.
@@ -516,12 +512,15 @@ pub struct Shield<'t, 'm> {
     table: Table<'t>,
     model: EnvModel<'m>,
     required: usize,
+    /// The kernel's non-zero taps, built once here rather than per query.
+    taps: Option<env::Taps>,
 }
 
 impl<'t, 'm> Shield<'t, 'm> {
     pub fn new(table: Table<'t>, model: EnvModel<'m>) -> Shield<'t, 'm> {
         let required = Scratch::required_len(&table, &model);
         Shield {
+            taps: env::Taps::of(&model),
             table,
             model,
             required,
@@ -607,8 +606,15 @@ impl<'t, 'm> Shield<'t, 'm> {
         }
         let period = self.model.period();
         let hi = epoch_span(obs.phase, period, 0.0, flight.t_end()).1;
-        let mut prop = Prop::new(&self.model, rows as usize, cols as usize, grid, scratch.buf)
-            .restricted(flight_region(&flight, start, rows, cols), hi);
+        let mut prop = Prop::new(
+            &self.model,
+            rows as usize,
+            cols as usize,
+            grid,
+            scratch.buf,
+            self.taps.as_ref(),
+        )
+        .restricted(flight_region(&flight, start, rows, cols), hi);
         let inside = bbox_inside(&flight, start, rows, cols);
         if inside {
             prop.ensure(hi)?;
@@ -640,7 +646,14 @@ impl<'t, 'm> Shield<'t, 'm> {
         }
         let period = self.model.period();
         let lut = unsafe_lut(&self.model);
-        let mut prop = Prop::new(&self.model, rows as usize, cols as usize, grid, scratch.buf);
+        let mut prop = Prop::new(
+            &self.model,
+            rows as usize,
+            cols as usize,
+            grid,
+            scratch.buf,
+            self.taps.as_ref(),
+        );
         let max_hi = epoch_span(obs.phase, period, 0.0, self.table.max_t_end()).1;
         prop.ensure(max_hi)?;
         prop.summarise(&lut);
