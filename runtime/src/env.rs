@@ -318,6 +318,17 @@ impl<'a> EnvModel<'a> {
     pub fn is_unsafe(&self, state: CellState) -> bool {
         self.is_unsafe_code(state.code())
     }
+
+    /// Whether only states that `En` never changes or creates (EXTINGUISHED,
+    /// OBSTACLE, WATER) are unsafe. `En` keeps every such cell and turns
+    /// every other cell into UNLIT or a FIRE, so every epoch then has exactly
+    /// the unsafe cells of the first: a query need not propagate at all.
+    /// (All five thesis scenarios are of this kind: only obstacles are
+    /// unsafe.)
+    #[inline]
+    pub fn unsafe_is_static(&self) -> bool {
+        self.unsafe_mask & 0b11_1110 == 0
+    }
 }
 
 /// `rows * cols`, refusing zero dimensions and overflow.

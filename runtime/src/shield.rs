@@ -11,7 +11,10 @@
 //!   verified tube and the period; epoch 0 is the caller's grid itself.
 //! - Cheap. The grid is propagated by `En` only as far as the flight's
 //!   windows reach, and stops at a fixed point (`En(g) == g`: every later
-//!   epoch is `g`), so a static fire costs one transition. A fast path tests
+//!   epoch is `g`), so a static fire costs one transition; when only states
+//!   `En` never touches are unsafe (obstacles, say) it costs none. A single
+//!   goal's query propagates only the cells its flight's cells depend on,
+//!   and after the first epoch only from a list of fires. A fast path tests
 //!   the flight's precomputed union of cells (its bounding box for the
 //!   geofence in four comparisons, its cells against every epoch the whole
 //!   flight spans); it may only answer "safe". Anything else goes to the exact
@@ -322,7 +325,9 @@ struct Prop<'q> {
     /// Highest epoch computed (0: only the input grid).
     last: u32,
     /// `En(epoch last) == epoch last` (on the cells computed): every later
-    /// epoch equals it there.
+    /// epoch equals it there. Also set from the start when the unsafe states
+    /// are static (`EnvModel::unsafe_is_static`): every epoch then has the
+    /// unsafe cells, in the same states, of epoch 0.
     fixed: bool,
     /// Highest epoch the slots can hold.
     cap: u32,
@@ -364,7 +369,10 @@ impl<'q> Prop<'q> {
             listed: usize::MAX,
             taps,
             last: 0,
-            fixed: false,
+            // Unsafe-ness never changes under `En`: epoch 0 stands for all
+            // (the only thing read from the epochs is which cells are
+            // unsafe, and the state reported for them, which `En` keeps).
+            fixed: model.unsafe_is_static(),
             cap,
             target: None,
         }
@@ -398,7 +406,7 @@ impl<'q> Prop<'q> {
                 // start over on the whole grid.
                 self.target = None;
                 self.last = 0;
-                self.fixed = false;
+                self.fixed = self.model.unsafe_is_static();
                 self.listed = usize::MAX;
             }
         }
