@@ -19,5 +19,6 @@ pub mod query;
 pub mod reach;
 pub mod scalar;
 pub mod spec;
+pub mod tm;
 pub mod table;
 pub mod verify;

@@ -1,0 +1,377 @@
+//! A higher-order (Taylor-model) validated reach engine, with the contract
+//! of [`crate::reach::tube`].
+//!
+//! # Method
+//!
+//! As in `reach`, we integrate the deviation `e = x - x_ref(t)`,
+//! `e' = F(t, e)`, `F(t, 0) = 0`. The initial set is
+//! `e₀ = diag(guard) ξ`, `ξ ∈ [-1, 1]^9`. At each step end `t_k` the set of
+//! deviations is enclosed as
+//!
+//! ```text
+//! E_k ⊆ { P_k(ξ) + z : ξ ∈ [-1,1]^9, z ∈ Z_k }
+//! ```
+//!
+//! with `P_k` a polynomial of degree ≤ 2 in `ξ` with double coefficients and
+//! `Z_k` a zero-centred zonotope holding every error committed so far
+//! (truncation, Lagrange remainders, rounding). One step `[t_k, t_k + h]`:
+//!
+//! 1. **Taylor-model Picard iteration** for the flow from the polynomial
+//!    part: with `t = t_k + h τ`, the Picard operator
+//!    `Φ(x)(ξ, τ) = P_k(ξ) + h ∫_0^τ F(t_k + h σ, x(ξ, σ)) dσ` is evaluated in
+//!    Taylor-model arithmetic ([`poly::Tm`], variables `ξ` and `τ`), the
+//!    reference and feed-forward being themselves Taylor models in `τ`
+//!    (`model::feed_forward` run on `Tm`, so `F` is the model's own code). A
+//!    polynomial `p` is obtained by iterating `Φ` on polynomials, then a
+//!    remainder interval vector `W` is sought with `Φ(p + W) ⊆ p + W`. By
+//!    Schauder's fixed-point theorem (the Picard operator is compact on the
+//!    convex set `p + W` of continuous functions) the solution from `P_k(ξ)`
+//!    lies in `p + W` for all `ξ` and `τ ∈ [0, 1]` (K. Makino & M. Berz,
+//!    *Verified integration of ODEs and flows using differential algebraic
+//!    methods on high-order Taylor models*, Reliable Computing 4, 1998,
+//!    Thm. 1; Makino & Berz, *Suppression of the wrapping effect by Taylor
+//!    model-based verified integrators: long-term stabilization by
+//!    preconditioning*, IJDEA 10(4), 2005, §2).
+//! 2. **Errors, first order**: for `z ∈ Z_k`, by the mean-value theorem
+//!    `φ_h(P_k(ξ) + z) = φ_h(P_k(ξ)) + M z` with `M ∈ [M]`, the interval
+//!    flow Jacobian over the box `B ⊇ range(P_k) + box(Z_k)` (which contains
+//!    every segment `P_k(ξ) + s z`, `s ∈ [0,1]`), computed exactly as in
+//!    `reach` (a-priori Picard box, interval Jacobian, Dyson series with the
+//!    Grönwall tail; Lohner 1987). So
+//!    `E_{k+1} ⊆ p(ξ, 1) + W + mid[M] Z_k ⊕ box(rad[M] |Z_k|)`,
+//!    and `Z_{k+1} = mid[M] Z_k ⊕ box(rad[M]|Z_k|) ⊕ box(W - mid W)`, with
+//!    Girard's order reduction. This is the "remainder as linear noise
+//!    symbols" variant of Taylor models (cf. the symbolic remainders of
+//!    X. Chen & S. Sankaranarayanan, *Decomposed reachability analysis for
+//!    nonlinear systems*, RTSS 2016): the polynomial part carries the whole
+//!    initial box through the nonlinear flow to second order, the zonotope
+//!    only the small errors, so the first-order wrapping of `[M]` acts on
+//!    errors and not on the guard box.
+//!
+//! The tube over a step is `x_ref([t_k, t_k+h]) + (range(p + W) ⊕ [Y] Z_k)`
+//! with `[Y] = I ± (exp(h|J|) - I)` bounding the flow Jacobian over the step.
+//! The flight ends at the first step end `t* ≥ T(d)` at which
+//! `range(P) + box(Z)` fits in the guard half-widths, as in `reach`.
+
+pub mod lohner;
+pub mod poly;
+
+use crate::flight::{Status, TubeStep, Unverified};
+use crate::interval::Iv;
+use crate::model::{self, Leg, Params, RefPoint};
+use crate::reach::{reference_over, FlightProblem, Tube};
+use lohner::{MR, ERR, TINY};
+pub use poly::Tm;
+
+/// Tuning of the Taylor-model engine. Soundness does not depend on it.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TmConfig {
+    /// Nominal integration step (s).
+    pub step: f64,
+    /// Maximum number of generators of the error zonotope.
+    pub max_generators: usize,
+    /// Terms of the Dyson series for the error propagation.
+    pub dyson_terms: usize,
+}
+
+impl Default for TmConfig {
+    fn default() -> Self {
+        TmConfig {
+            step: 0.02,
+            max_generators: 45,
+            dyson_terms: 4,
+        }
+    }
+}
+
+/// The reference and feed-forward over `t = t0 + h τ`, `τ ∈ [0, 1]`, as
+/// Taylor models in `τ`. Requires `t0 + h ≤ T` or `t0 ≥ T`.
+pub fn reference_tm(p: &Params, leg: &Leg, t0: f64, h: f64) -> RefPoint<Tm> {
+    let big_t = leg.duration;
+    let u = if t0 >= big_t {
+        Tm::constant(1.0)
+    } else {
+        let a = Iv::point(t0) / Iv::point(big_t);
+        let b = Iv::point(h) / Iv::point(big_t);
+        let mut u = Tm::tau(a.mid(), b.mid());
+        // (a - mid a) + (b - mid b) τ, τ ∈ [0, 1].
+        let rb = b - Iv::point(b.mid());
+        u.r = (a - Iv::point(a.mid())) + Iv::new(rb.lo.min(0.0), rb.hi.max(0.0));
+        u
+    };
+    let s = model::septic(u);
+    let tt = Tm::constant(big_t);
+    let mut pos = [Tm::zero(); 3];
+    let mut vel = pos;
+    let mut acc = pos;
+    let mut jerk = pos;
+    for i in 0..3 {
+        let dl = Tm::from_iv(Iv::point(leg.r1[i]) - Iv::point(leg.r0[i]));
+        pos[i] = Tm::from_iv(Iv::point(leg.r0[i])) + dl * s[0];
+        vel[i] = dl * s[1] / tt;
+        acc[i] = dl * s[2] / (tt * tt);
+        jerk[i] = dl * s[3] / (tt * tt * tt);
+    }
+    model::feed_forward(p, pos, vel, acc, jerk)
+}
+
+fn strip(x: &[Tm; 9]) -> [Tm; 9] {
+    x.map(|mut t| {
+        t.r = Iv::point(0.0);
+        t
+    })
+}
+
+fn picard(p: &Params, rf: &RefPoint<Tm>, p0: &[Tm; 9], x: &[Tm; 9], h: f64) -> [Tm; 9] {
+    let f = model::deviation_field(p, rf, x);
+    core::array::from_fn(|i| p0[i] + f[i].integrate_tau().scale_h(h))
+}
+
+impl Tm {
+    fn scale_h(self, h: f64) -> Tm {
+        crate::scalar::Scalar::scale(self, h)
+    }
+}
+
+/// Validated Taylor-model flow over one step from the polynomials `p0`
+/// (in `ξ`): returns `x` with the solution in `x` for all `(ξ, τ)`.
+pub fn tm_step(p: &Params, rf: &RefPoint<Tm>, p0: &[Tm; 9], h: f64) -> Option<[Tm; 9]> {
+    let mut x = *p0;
+    for _ in 0..(poly::KT + 2) {
+        x = strip(&picard(p, rf, p0, &x, h));
+    }
+    // Candidate remainder from one more application.
+    let y = picard(p, rf, p0, &x, h);
+    let mut w: [Iv; 9] = core::array::from_fn(|i| (y[i] - x[i]).range());
+    for _ in 0..12 {
+        if !w.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        let winf: [Iv; 9] = core::array::from_fn(|i| {
+            let m = w[i].mag();
+            w[i] + Iv::sym(0.25 * m + 1e-13)
+        });
+        let mut xw = x;
+        for i in 0..9 {
+            xw[i].r = winf[i];
+        }
+        let y = picard(p, rf, p0, &xw, h);
+        let d: [Iv; 9] = core::array::from_fn(|i| (y[i] - x[i]).range());
+        if d.iter().zip(winf.iter()).all(|(a, b)| a.is_finite() && a.subset_of(*b)) {
+            // The solution is a fixed point of Φ, so it lies in
+            // Φ(x + winf) ⊆ x + d.
+            let mut out = x;
+            for i in 0..9 {
+                out[i].r = d[i];
+            }
+            return Some(out);
+        }
+        w = core::array::from_fn(|i| d[i].hull(winf[i]));
+    }
+    None
+}
+
+enum StepFail {
+    Retry,
+    Diverged,
+}
+
+struct StepOut {
+    step: TubeStep,
+    poly: [Tm; 9],
+    gens: Vec<[f64; 9]>,
+}
+
+fn try_step(
+    prob: &FlightProblem,
+    cfg: &TmConfig,
+    poly: &[Tm; 9],
+    gens: &[[f64; 9]],
+    hull: &[f64; 9],
+    t0: f64,
+    t1: f64,
+) -> Result<StepOut, StepFail> {
+    let p = &prob.params;
+    // Sterbenz: t1 - t0 is exact when t0 = 0 or t1 ≤ 2 t0.
+    if !(t0 == 0.0 || t1 <= 2.0 * t0) || t1 <= t0 {
+        return Err(StepFail::Diverged);
+    }
+    let h = t1 - t0;
+    let rf_tm = reference_tm(p, &prob.leg, t0, h);
+    let x = tm_step(p, &rf_tm, poly, h).ok_or(StepFail::Retry)?;
+    // Box containing the whole set at t0, for the error propagation.
+    let prange: [Iv; 9] = core::array::from_fn(|i| poly[i].range());
+    let b: [f64; 9] = core::array::from_fn(|i| (prange[i].mag() + hull[i]).next_up());
+    let rf = reference_over(p, &prob.leg, Iv::new(t0, t1));
+    let s = lohner::a_priori(p, &rf, &b, h.next_up()).ok_or(StepFail::Retry)?;
+    let jac = MR::from_iv(&lohner::jacobian_iv(p, &rf, &s));
+    if !jac.is_finite() {
+        return Err(StepFail::Diverged);
+    }
+    let m = lohner::flow_jacobian(&jac, h, cfg.dyson_terms).ok_or(StepFail::Retry)?;
+    // [Y] over the step: |Y - I| ≤ c entrywise (see lohner::flow_jacobian).
+    let n_abs = (jac.mid.abs() + jac.rad) * h;
+    let norm = n_abs.row_iter().map(|r| r.sum()).fold(0.0f64, f64::max);
+    let c = (norm.exp() - 1.0) * (1.0 + 1e-12) + TINY;
+    let hsum: f64 = hull.iter().sum::<f64>() * (1.0 + ERR);
+    // Tube over the step.
+    let xr = [
+        rf.pos[0],
+        rf.pos[1],
+        rf.pos[2],
+        rf.vel[0],
+        rf.vel[1],
+        rf.vel[2],
+        rf.phi_d,
+        rf.theta_d,
+        Iv::point(0.0),
+    ];
+    let mut lo = [0.0; 9];
+    let mut hi = [0.0; 9];
+    for i in 0..9 {
+        let zb = (hull[i] + c * hsum) * (1.0 + ERR) + TINY;
+        let dev = x[i].range() + Iv::sym(zb);
+        // Both `dev` and the a-priori box `s` enclose the deviation.
+        let dev = Iv::new(dev.lo.max(s[i].lo), dev.hi.min(s[i].hi));
+        let v = xr[i] + dev;
+        lo[i] = v.lo;
+        hi[i] = v.hi;
+    }
+    if !lo.iter().chain(hi.iter()).all(|v| v.is_finite()) {
+        return Err(StepFail::Diverged);
+    }
+    // Step end: polynomial part and fresh remainder.
+    let mut new_poly = [Tm::zero(); 9];
+    let mut fresh = [0.0f64; 9];
+    for i in 0..9 {
+        let xe = x[i].at_tau_one();
+        let mut q = xe;
+        q.r = Iv::point(0.0);
+        let mid = xe.r.mid();
+        let c0 = q.coef(0, 0);
+        let nc0 = c0 + mid;
+        q.set_coef(0, 0, nc0);
+        // Exact c0 + r - nc0 ⊆ (c0 - nc0) + r.
+        let rest = (Iv::point(c0) - Iv::point(nc0)) + xe.r;
+        if !rest.is_finite() || !q.is_finite() {
+            return Err(StepFail::Diverged);
+        }
+        new_poly[i] = q;
+        fresh[i] = rest.mag().next_up();
+    }
+    // Error zonotope: mid(M) Z plus box(rad(M)|Z|) plus the fresh box.
+    let mut new_gens = Vec::with_capacity(gens.len() + 18);
+    for g in gens {
+        new_gens.push(lohner::mv(&m.mid, g));
+    }
+    let rb = lohner::mv(&m.rad, hull);
+    let ab = lohner::mv(&m.mid.abs(), hull);
+    for i in 0..9 {
+        let r = (rb[i] + ab[i] * ERR) * (1.0 + ERR) + TINY + fresh[i];
+        let r = r * (1.0 + ERR);
+        if r > 0.0 {
+            let mut g = [0.0; 9];
+            g[i] = r;
+            new_gens.push(g);
+        }
+    }
+    Ok(StepOut {
+        step: TubeStep { t0, t1, lo, hi },
+        poly: new_poly,
+        gens: new_gens,
+    })
+}
+
+/// Deviation box at a step end: `range(P) + box(Z)`.
+pub fn deviation_box(poly: &[Tm; 9], hull: &[f64; 9]) -> [Iv; 9] {
+    core::array::from_fn(|i| poly[i].range() + Iv::sym(hull[i]))
+}
+
+/// Optional per-step-end observer (for diagnostics): time, polynomial
+/// range box, zonotope hull.
+pub type Observer<'a> = &'a mut dyn FnMut(f64, &[Iv; 9], &[f64; 9]);
+
+/// Computes the sound tube of one flight (same contract as `reach::tube`).
+pub fn tube(prob: &FlightProblem, cfg: &TmConfig) -> Tube {
+    tube_observed(prob, cfg, &mut |_, _, _| {})
+}
+
+/// [`tube`] with an observer called at every step end.
+pub fn tube_observed(prob: &FlightProblem, cfg: &TmConfig, obs: Observer) -> Tube {
+    let big_t = prob.leg.duration;
+    let t_limit = big_t + prob.settle_max;
+    let mut poly: [Tm; 9] = core::array::from_fn(|i| Tm::xi(i, 0.0, prob.guard[i]));
+    let mut gens: Vec<[f64; 9]> = Vec::new();
+    let mut hull = [0.0f64; 9];
+    let n_before = (big_t / cfg.step).ceil().max(1.0) as u64;
+    let h_before = big_t / n_before as f64;
+    let mut steps = Vec::new();
+    let mut max_hw = prob.guard[0].max(prob.guard[1]);
+    let done = |status, t_end, steps, max_hw| Tube {
+        status,
+        t_end,
+        steps,
+        max_half_width_xy: max_hw,
+    };
+    let mut t = 0.0f64;
+    let mut k: u64 = 0;
+    loop {
+        let t1 = if k + 1 < n_before {
+            (k + 1) as f64 * h_before
+        } else if k + 1 == n_before {
+            big_t
+        } else {
+            big_t + (k + 1 - n_before) as f64 * cfg.step
+        };
+        let mut h = t1 - t;
+        let mut fails = 0;
+        while t < t1 {
+            let t_next = if t + h >= t1 { t1 } else { t + h };
+            match try_step(prob, cfg, &poly, &gens, &hull, t, t_next) {
+                Ok(out) => {
+                    let st = out.step;
+                    let z_ok = st.lo[2] >= prob.z_band.0 && st.hi[2] <= prob.z_band.1;
+                    steps.push(st);
+                    if !z_ok {
+                        return done(
+                            Status::Unverified(Unverified::Altitude),
+                            t_next,
+                            steps,
+                            max_hw,
+                        );
+                    }
+                    poly = out.poly;
+                    gens = out.gens;
+                    lohner::reduce(&mut gens, cfg.max_generators);
+                    hull = lohner::zono_hull(&gens);
+                    t = t_next;
+                    h *= 2.0;
+                }
+                Err(StepFail::Retry) if fails < 8 => {
+                    fails += 1;
+                    h *= 0.5;
+                }
+                Err(_) => return done(Status::Unverified(Unverified::Diverged), t, steps, max_hw),
+            }
+        }
+        k += 1;
+        let dbox = deviation_box(&poly, &hull);
+        obs(t, &dbox, &hull);
+        if !dbox.iter().all(|x| x.is_finite()) {
+            return done(Status::Unverified(Unverified::Diverged), t, steps, max_hw);
+        }
+        max_hw = max_hw.max(dbox[0].mag()).max(dbox[1].mag());
+        if t >= big_t {
+            if dbox
+                .iter()
+                .zip(prob.guard.iter())
+                .all(|(b, g)| -*g <= b.lo && b.hi <= *g)
+            {
+                return done(Status::Verified, t, steps, max_hw);
+            }
+            if t >= t_limit {
+                return done(Status::Unverified(Unverified::NotSettled), t, steps, max_hw);
+            }
+        }
+    }
+}
