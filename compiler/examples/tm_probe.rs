@@ -17,7 +17,11 @@ fn main() {
     prob.guard = g.map(|x| x * frac);
     let t0 = std::time::Instant::now();
     let mut next = 0.0;
-    let tube = tm::tube_observed(&prob, &TmConfig::default(), &mut |t, d, z| {
+    let mut cfg = TmConfig::default();
+    if let Ok(v) = std::env::var("SHRINK") { cfg.shrink_delta_max = v.parse().unwrap(); }
+    if let Ok(v) = std::env::var("TMJ") { cfg.tm_jacobian = v == "1"; }
+    if let Ok(v) = std::env::var("STEP") { cfg.step = v.parse().unwrap(); }
+    let tube = tm::tube_observed(&prob, &cfg, &mut |t, d, z| {
         if t + 1e-9 >= next {
             next += std::env::var("EVERY").ok().and_then(|s| s.parse().ok()).unwrap_or(0.5);
             let f = |v: Vec<f64>| v.iter().map(|x| format!("{:8.3e}", x)).collect::<Vec<_>>().join(" ");

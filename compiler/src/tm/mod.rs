@@ -60,6 +60,7 @@ use crate::flight::{Status, TubeStep, Unverified};
 use crate::interval::Iv;
 use crate::model::{self, Leg, Params, RefPoint};
 use crate::reach::{reference_over, FlightProblem, Tube};
+use crate::scalar::Dual;
 use lohner::{MR, ERR, TINY};
 pub use poly::Tm;
 
@@ -72,6 +73,13 @@ pub struct TmConfig {
     pub max_generators: usize,
     /// Terms of the Dyson series for the error propagation.
     pub dyson_terms: usize,
+    /// Bound the Jacobian for the error propagation on the step's Taylor
+    /// model (tighter, ~10 field evaluations) instead of only on the
+    /// a-priori box.
+    pub tm_jacobian: bool,
+    /// Absorb the error zonotope into the polynomial (shrink wrapping) when
+    /// that enlarges the domain by at most this relative amount; 0 = never.
+    pub shrink_delta_max: f64,
 }
 
 impl Default for TmConfig {
@@ -80,6 +88,8 @@ impl Default for TmConfig {
             step: 0.02,
             max_generators: 45,
             dyson_terms: 4,
+            tm_jacobian: true,
+            shrink_delta_max: 0.0,
         }
     }
 }
@@ -204,16 +214,48 @@ fn try_step(
     let b: [f64; 9] = core::array::from_fn(|i| (prange[i].mag() + hull[i]).next_up());
     let rf = reference_over(p, &prob.leg, Iv::new(t0, t1));
     let s = lohner::a_priori(p, &rf, &b, h.next_up()).ok_or(StepFail::Retry)?;
-    let jac = MR::from_iv(&lohner::jacobian_iv(p, &rf, &s));
-    if !jac.is_finite() {
+    let jac_iv = lohner::jacobian_iv(p, &rf, &s);
+    let jac0 = MR::from_iv(&jac_iv);
+    if !jac0.is_finite() {
         return Err(StepFail::Diverged);
     }
-    let m = lohner::flow_jacobian(&jac, h, cfg.dyson_terms).ok_or(StepFail::Retry)?;
     // [Y] over the step: |Y - I| ≤ c entrywise (see lohner::flow_jacobian).
-    let n_abs = (jac.mid.abs() + jac.rad) * h;
+    let n_abs = (jac0.mid.abs() + jac0.rad) * h;
     let norm = n_abs.row_iter().map(|r| r.sum()).fold(0.0f64, f64::max);
+    if !(norm < lohner::MAX_STEP_NORM) {
+        return Err(StepFail::Retry);
+    }
     let c = (norm.exp() - 1.0) * (1.0 + 1e-12) + TINY;
     let hsum: f64 = hull.iter().sum::<f64>() * (1.0 + ERR);
+    let zstep: [f64; 9] =
+        core::array::from_fn(|i| (hull[i] + c * hsum) * (1.0 + ERR) + TINY);
+    let jac = if cfg.tm_jacobian {
+        // Every solution from P(ξ) + s z (s ∈ [0,1], z ∈ Z) lies, at time
+        // t0 + hτ, in x(ξ, τ) + [Y]|z| ⊆ x(ξ, τ) + zstep: evaluate D_e F on
+        // that Taylor model (forward-mode AD over Tm) and bound its range;
+        // intersect with the interval Jacobian over the a-priori box (both
+        // enclose D_e F along every solution of the step).
+        let rd = rf_tm.map(Dual::konst);
+        let xd: [Dual<Tm>; 9] =
+            core::array::from_fn(|i| Dual::var(x[i].add_iv(Iv::sym(zstep[i])), i));
+        let out = model::deviation_field(p, &rd, &xd);
+        let jt: [[Iv; 9]; 9] = core::array::from_fn(|i| {
+            core::array::from_fn(|j| {
+                let a = out[i].d[j].range();
+                let b = jac_iv[i][j];
+                let (lo, hi) = (a.lo.max(b.lo), a.hi.min(b.hi));
+                if a.is_finite() && lo <= hi {
+                    Iv::new(lo, hi)
+                } else {
+                    b
+                }
+            })
+        });
+        MR::from_iv(&jt)
+    } else {
+        jac0
+    };
+    let m = lohner::flow_jacobian(&jac, h, cfg.dyson_terms).ok_or(StepFail::Retry)?;
     // Tube over the step.
     let xr = [
         rf.pos[0],
@@ -229,8 +271,7 @@ fn try_step(
     let mut lo = [0.0; 9];
     let mut hi = [0.0; 9];
     for i in 0..9 {
-        let zb = (hull[i] + c * hsum) * (1.0 + ERR) + TINY;
-        let dev = x[i].range() + Iv::sym(zb);
+        let dev = x[i].range() + Iv::sym(zstep[i]);
         // Both `dev` and the a-priori box `s` enclose the deviation.
         let dev = Iv::new(dev.lo.max(s[i].lo), dev.hi.min(s[i].hi));
         let v = xr[i] + dev;
@@ -344,6 +385,19 @@ pub fn tube_observed(prob: &FlightProblem, cfg: &TmConfig, obs: Observer) -> Tub
                     gens = out.gens;
                     lohner::reduce(&mut gens, cfg.max_generators);
                     hull = lohner::zono_hull(&gens);
+                    if cfg.shrink_delta_max > 0.0 {
+                        if let Some((np, err)) = shrink_wrap(&poly, &hull, cfg.shrink_delta_max) {
+                            poly = np;
+                            gens = (0..9)
+                                .map(|i| {
+                                    let mut g = [0.0; 9];
+                                    g[i] = err[i];
+                                    g
+                                })
+                                .collect();
+                            hull = lohner::zono_hull(&gens);
+                        }
+                    }
                     t = t_next;
                     h *= 2.0;
                 }
@@ -374,4 +428,103 @@ pub fn tube_observed(prob: &FlightProblem, cfg: &TmConfig, obs: Observer) -> Tub
             }
         }
     }
+}
+
+/// Shrink wrapping (K. Makino & M. Berz, *Suppression of the wrapping effect
+/// by Taylor model-based verified integrators: long-term stabilization by
+/// shrink wrapping*, IJDEA 10(4), 2005): absorbs the error box `[-ζ, ζ]` into
+/// the polynomial by enlarging its domain.
+///
+/// Claim: if `q ≥ 1 + δ` as computed here, then for every `ξ ∈ [-1,1]^9`
+/// and `|z| ≤ ζ` there is `η ∈ [-q, q]^9` with `P(η) = P(ξ) + z`, so
+/// `P([-1,1]^9) + [-ζ, ζ] ⊆ P̃([-1,1]^9)` with `P̃(ξ) = P(q ξ)`.
+///
+/// Proof: `P` is quadratic, so `P(ξ + w) - P(ξ) = A(ξ + w/2) w` with
+/// `A(y) = DP(y) = L + H y`. With an approximate inverse `C` of `L`, the
+/// map `T(w) = C z + (I - C A(ξ + w/2)) w` has the solutions of
+/// `A(ξ + w/2) w = z` among its fixed points when `C` is invertible (it is:
+/// `‖I - C L‖ ≤ K < 1`). For `|w|∞ ≤ δ`, `|ξ + w/2| ≤ ρ = 1 + δ/2`, so
+/// `|T(w)|∞ ≤ ‖|C| ζ‖∞ + K δ` with `K ≥ ‖|I - C L| + ρ |C| R‖∞` and
+/// `R_ij = Σ_k |∂²P_i/∂ξ_j∂ξ_k|` (an entrywise bound of `|H y|/ρ`). If
+/// `‖|C| ζ‖∞ + K δ ≤ δ`, `T` maps the box `|w| ≤ δ` into itself and by
+/// Brouwer's theorem has a fixed point `w`; `η = ξ + w`.
+///
+/// Returns `P̃` and the rounding error of its coefficients (a box to carry
+/// in the error zonotope), or `None` if `δ > delta_max`.
+pub fn shrink_wrap(poly: &[Tm; 9], zeta: &[f64; 9], delta_max: f64) -> Option<([Tm; 9], [f64; 9])> {
+    use nalgebra::SMatrix;
+    type M = SMatrix<f64, 9, 9>;
+    let mut l = M::zeros();
+    let mut r = M::zeros();
+    for i in 0..9 {
+        for j in 0..9 {
+            l[(i, j)] = poly[i].coef(1 + j, 0);
+            let mut s = 0.0;
+            for k in 0..9 {
+                let c = poly[i].coef(Tm::quad_index(j, k), 0).abs();
+                s += if k == j { 2.0 * c } else { c };
+            }
+            r[(i, j)] = s * (1.0 + ERR);
+        }
+        // The model must be in ξ only, with no remainder.
+        for m in 0..poly::NM {
+            for k in 1..=poly::KT {
+                if poly[i].coef(m, k) != 0.0 {
+                    return None;
+                }
+            }
+        }
+        if poly[i].r.lo != 0.0 || poly[i].r.hi != 0.0 {
+            return None;
+        }
+    }
+    let c = l.try_inverse()?;
+    if !c.iter().all(|x| x.is_finite()) {
+        return None;
+    }
+    let ca = c.abs();
+    // |I - C L| with the rounding of the product (γ_9 |C||L| ≤ ERR |C||L|).
+    let icl = (M::identity() - c * l).abs() + ca * l.abs() * ERR;
+    let czeta = ca * nalgebra::SVector::<f64, 9>::from_column_slice(zeta);
+    let cz = czeta.max() * (1.0 + ERR);
+    let mut delta = cz;
+    for _ in 0..20 {
+        let rho = 1.0 + 0.5 * delta;
+        let e = icl + ca * r * (rho * (1.0 + ERR));
+        let k = e.row_iter().map(|row| row.sum()).fold(0.0f64, f64::max) * (1.0 + ERR);
+        if !(k < 1.0) {
+            return None;
+        }
+        let need = (cz + k * delta) * (1.0 + ERR);
+        if need <= delta {
+            break;
+        }
+        delta = ((cz / (1.0 - k)) * (1.0 + 1e-9)).max(delta * 1.01);
+        if !(delta <= delta_max) {
+            return None;
+        }
+    }
+    // Final check with the δ found.
+    let rho = 1.0 + 0.5 * delta;
+    let e = icl + ca * r * (rho * (1.0 + ERR));
+    let k = e.row_iter().map(|row| row.sum()).fold(0.0f64, f64::max) * (1.0 + ERR);
+    if !(k < 1.0 && (cz + k * delta) * (1.0 + ERR) <= delta && delta <= delta_max) {
+        return None;
+    }
+    let q = (1.0 + delta).next_up();
+    let q2 = q * q;
+    let mut out = *poly;
+    let mut err = [0.0f64; 9];
+    for i in 0..9 {
+        let mut s = 0.0;
+        for m in 1..poly::NM {
+            let v = poly[i].coef(m, 0);
+            // q² rounds (relative u) and v q² rounds: ≤ 3u |v| q².
+            let nv = if m <= 9 { v * q } else { v * q2 };
+            out[i].set_coef(m, 0, nv);
+            s += nv.abs();
+        }
+        err[i] = s * 1e-15 + TINY;
+    }
+    Some((out, err))
 }

@@ -165,6 +165,28 @@ impl Tm {
         qidx(i, j)
     }
 
+    /// The polynomial part at a point (f64, not rigorous: for tests and
+    /// diagnostics).
+    pub fn eval(&self, xi: &[f64; NX], tau: f64) -> f64 {
+        let mut mono = [0.0f64; NM];
+        mono[0] = 1.0;
+        for i in 0..NX {
+            mono[1 + i] = xi[i];
+            for j in i..NX {
+                mono[qidx(i, j)] = xi[i] * xi[j];
+            }
+        }
+        let mut s = 0.0;
+        for m in 0..NM {
+            let mut ct = 0.0;
+            for k in (0..=KT).rev() {
+                ct = ct * tau + self.c[at(m, k)];
+            }
+            s += ct * mono[m];
+        }
+        s
+    }
+
     /// `Σ |c|` (an upper bound, rounded up).
     fn l1(&self) -> f64 {
         let s: f64 = self.c.iter().map(|x| x.abs()).sum();

@@ -1,0 +1,182 @@
+//! Taylor-model arithmetic: at random points of the domain `ξ ∈ [-1,1]^9`,
+//! `τ ∈ [0,1]` and random values of the operands' remainders, the f64
+//! result of each operation on the represented functions lies in the
+//! result's enclosure (polynomial value + remainder, with a 1e-12 slack for
+//! the f64 evaluation of the test itself).
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use shieldc::interval::Iv;
+use shieldc::model;
+use shieldc::scalar::Scalar;
+use shieldc::tm::poly::{Tm, KT, NM, NX};
+
+fn random_tm(rng: &mut ChaCha8Rng, c0: f64, scale: f64, rem: f64) -> Tm {
+    let mut t = Tm::constant(c0);
+    for m in 0..NM {
+        for k in 0..=KT {
+            if (m, k) == (0, 0) || rng.random_range(0.0..1.0) < 0.5 {
+                continue;
+            }
+            let deg = if m == 0 { 0 } else if m <= NX { 1 } else { 2 };
+            let s = scale * 0.3f64.powi(deg as i32 + k as i32 - 1);
+            t.set_coef(m, k, s * rng.random_range(-1.0..1.0));
+        }
+    }
+    let a = rem * rng.random_range(0.0..1.0);
+    let b = rem * rng.random_range(0.0..1.0);
+    t.r = Iv::new(-a, b);
+    t
+}
+
+fn point(rng: &mut ChaCha8Rng) -> ([f64; 9], f64) {
+    let mut xi: [f64; 9] = core::array::from_fn(|_| rng.random_range(-1.0..=1.0));
+    // Corners too.
+    if rng.random_range(0.0..1.0) < 0.2 {
+        xi = xi.map(|x| x.signum());
+    }
+    (xi, rng.random_range(0.0..=1.0))
+}
+
+/// A function enclosed by `t`: its polynomial plus a constant in `t.r`.
+fn value(t: &Tm, xi: &[f64; 9], tau: f64, u: f64) -> f64 {
+    t.eval(xi, tau) + t.r.lo + u * (t.r.hi - t.r.lo)
+}
+
+fn check(name: &str, res: &Tm, xi: &[f64; 9], tau: f64, truth: f64) {
+    let p = res.eval(xi, tau);
+    let slack = 1e-12 * (1.0 + p.abs() + truth.abs());
+    assert!(
+        truth >= p + res.r.lo - slack && truth <= p + res.r.hi + slack,
+        "{name}: {truth} not in {p} + {:?}",
+        res.r
+    );
+}
+
+#[test]
+fn operations_enclose_pointwise() {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    for trial in 0..300 {
+        let (c1, c2, c3) = (
+            rng.random_range(-2.0..2.0),
+            rng.random_range(-2.0..2.0),
+            rng.random_range(1.5..3.0),
+        );
+        let a = random_tm(&mut rng, c1, 0.3, 0.01);
+        let b = random_tm(&mut rng, c2, 0.3, 0.01);
+        let pos = random_tm(&mut rng, c3, 0.2, 0.01);
+        let ops: Vec<(&str, Tm)> = vec![
+            ("add", a + b),
+            ("sub", a - b),
+            ("mul", a * b),
+            ("div", a / pos),
+            ("sin", a.sin()),
+            ("cos", a.cos()),
+            ("sqrt", pos.sqrt()),
+            ("atan", a.atan()),
+            ("scale", a.scale(-3.7)),
+            ("int", a.integrate_tau()),
+        ];
+        for _ in 0..40 {
+            let (xi, tau) = point(&mut rng);
+            let (ua, ub, up) = (
+                rng.random_range(0.0..=1.0),
+                rng.random_range(0.0..=1.0),
+                rng.random_range(0.0..=1.0),
+            );
+            let va = value(&a, &xi, tau, ua);
+            let vb = value(&b, &xi, tau, ub);
+            let vp = value(&pos, &xi, tau, up);
+            for (name, res) in &ops {
+                let truth = match *name {
+                    "add" => va + vb,
+                    "sub" => va - vb,
+                    "mul" => va * vb,
+                    "div" => va / vp,
+                    "sin" => va.sin(),
+                    "cos" => va.cos(),
+                    "sqrt" => vp.sqrt(),
+                    "atan" => va.atan(),
+                    "scale" => va * -3.7,
+                    "int" => {
+                        // ∫_0^τ of the function with a constant remainder value.
+                        let n = 200;
+                        let mut s = 0.0;
+                        for k in 0..n {
+                            let sig = tau * (k as f64 + 0.5) / n as f64;
+                            s += value(&a, &xi, sig, ua);
+                        }
+                        // Midpoint rule error for a cubic in σ: tiny; allow it.
+                        let s = s * tau / n as f64;
+                        let r = res.eval(&xi, tau);
+                        assert!(
+                            s >= r + res.r.lo - 1e-5 && s <= r + res.r.hi + 1e-5,
+                            "int trial {trial}"
+                        );
+                        continue;
+                    }
+                    _ => unreachable!(),
+                };
+                check(name, res, &xi, tau, truth);
+            }
+            // Range encloses values.
+            assert!(a.range().lo <= va + 1e-12 && va <= a.range().hi + 1e-12);
+        }
+    }
+}
+
+/// The whole deviation field on Taylor models encloses the f64 field at
+/// sampled initial states and times of a step, for a moving reference.
+#[test]
+fn deviation_field_encloses() {
+    let p = model::Params::default();
+    let leg = model::Leg::new(&p, [0.0, 0.0, 10.0], [30.0, -20.0, 10.0]);
+    let guard = [1.0, 1.0, 0.5, 0.5, 0.5, 0.5, 0.1, 0.1, 0.1];
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    for &(t0, h) in &[(0.0, 0.02), (3.0, 0.02), (leg.duration - 0.02, 0.02), (leg.duration + 1.0, 0.05)] {
+        let rf = shieldc::tm::reference_tm(&p, &leg, t0, h);
+        let x: [Tm; 9] = core::array::from_fn(|i| Tm::xi(i, 0.0, guard[i]));
+        let f = model::deviation_field(&p, &rf, &x);
+        for _ in 0..2000 {
+            let (xi, tau) = point(&mut rng);
+            let t = t0 + h * tau;
+            let rff = model::reference(&p, &leg, t);
+            let e: [f64; 9] = core::array::from_fn(|i| guard[i] * xi[i]);
+            let fe = model::deviation_field(&p, &rff, &e);
+            for i in 0..9 {
+                check("field", &f[i], &xi, tau, fe[i]);
+            }
+        }
+    }
+}
+
+/// The validated step encloses f64 simulations from sampled initial states.
+#[test]
+fn tm_step_encloses_simulation() {
+    let p = model::Params::default();
+    let leg = model::Leg::new(&p, [0.0, 0.0, 10.0], [10.0, 10.0, 10.0]);
+    let guard = [1.0, 1.0, 0.5, 0.5, 0.5, 0.5, 0.1, 0.1, 0.1];
+    let (t0, h) = (1.0, 0.02);
+    let rf = shieldc::tm::reference_tm(&p, &leg, t0, h);
+    let x0: [Tm; 9] = core::array::from_fn(|i| Tm::xi(i, 0.0, guard[i]));
+    let x = shieldc::tm::tm_step(&p, &rf, &x0, h).expect("step validates");
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    for _ in 0..300 {
+        let (xi, _) = point(&mut rng);
+        let xr0 = model::reference_state(&model::reference(&p, &leg, t0));
+        let mut s: [f64; 9] = core::array::from_fn(|i| xr0[i] + guard[i] * xi[i]);
+        let n = 100;
+        let dt = h / n as f64;
+        for k in 0..=n {
+            let t = t0 + k as f64 * dt;
+            let xr = model::reference_state(&model::reference(&p, &leg, t));
+            let tau = k as f64 / n as f64;
+            for i in 0..9 {
+                check("step", &x[i], &xi, tau, s[i] - xr[i]);
+            }
+            if k < n {
+                s = model::simulate(&p, &leg, s, t, t + dt, 1, |_, _| {});
+            }
+        }
+    }
+}
