@@ -1,0 +1,200 @@
+//! Soundness of the Taylor-model engine's tubes against sampled flights.
+//!
+//! For the displacements (0,0), (0,1), (1,1), (3,3), (-3,2) of
+//! `grid4x4-thesis-guard.toml`, sample the initial box (all 512 corners plus
+//! uniform random states, ≥ 1,000 in all), simulate each flight with a
+//! classical RK4 written here (h = 1e-3; it shares only the pinned vector
+//! field `model::closed_loop`/`model::reference` with the engine), and
+//! require that every simulated state at every RK4 instant lies in the tube
+//! step covering it, and (verified flights) that the state at `t*` lies in
+//! `Grd(d)`.
+//!
+//! Two initial boxes: the full thesis guard (the engine does not verify it;
+//! its partial tubes, up to where it stopped, must still be sound) and the
+//! guard scaled by 0.2 (every one of these flights verifies), where the
+//! whole flight and the final guard are checked.
+//!
+//! Setting `TM_TEST_SHRINK=0.02` shrinks every tube box about its centre by
+//! 2% of its half-width; the test must then fail (it does, also with
+//! `TM_TEST_AFTER=1`, which checks only instants after 1 s: see
+//! docs/SOUNDNESS.md).
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use shieldc::compile::flight_problem;
+use shieldc::flight::{Status, TubeStep};
+use shieldc::model::{self, Params, RefPoint};
+use shieldc::reach::FlightProblem;
+use shieldc::spec::load_spec;
+use shieldc::tm::{self, TmConfig};
+use std::path::Path;
+
+const H: f64 = 1e-3;
+
+fn closed(p: &Params, rf: &RefPoint<f64>, x: &[f64; 9]) -> [f64; 9] {
+    model::closed_loop(p, rf, x)
+}
+
+fn rk4(p: &Params, r0: &RefPoint<f64>, rm: &RefPoint<f64>, r1: &RefPoint<f64>, x: &[f64; 9], h: f64) -> [f64; 9] {
+    let add = |x: &[f64; 9], k: &[f64; 9], s: f64| -> [f64; 9] {
+        core::array::from_fn(|i| x[i] + s * k[i])
+    };
+    let k1 = closed(p, r0, x);
+    let k2 = closed(p, rm, &add(x, &k1, h / 2.0));
+    let k3 = closed(p, rm, &add(x, &k2, h / 2.0));
+    let k4 = closed(p, r1, &add(x, &k3, h));
+    core::array::from_fn(|i| x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]))
+}
+
+fn samples(guard: &[f64; 9], alt: f64, n_random: usize, seed: u64) -> Vec<[f64; 9]> {
+    let centre = [0.0, 0.0, alt, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    let mut out = Vec::new();
+    for mask in 0..512u32 {
+        out.push(core::array::from_fn(|i| {
+            let s = if mask >> i & 1 == 1 { 1.0 } else { -1.0 };
+            centre[i] + s * guard[i]
+        }));
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    for _ in 0..n_random {
+        out.push(core::array::from_fn(|i| {
+            centre[i] + guard[i] * rng.random_range(-1.0..=1.0)
+        }));
+    }
+    out
+}
+
+fn shrink_frac() -> f64 {
+    std::env::var("TM_TEST_SHRINK")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0.0)
+}
+
+/// With `TM_TEST_AFTER=s`, only instants `t ≥ s` are checked (to show
+/// that shrunk boxes fail away from the initial box too).
+fn after() -> f64 {
+    std::env::var("TM_TEST_AFTER")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0.0)
+}
+
+fn in_box(st: &TubeStep, x: &[f64; 9], shrink: f64) -> bool {
+    (0..9).all(|i| {
+        let c = 0.5 * (st.lo[i] + st.hi[i]);
+        let r = 0.5 * (st.hi[i] - st.lo[i]) * (1.0 - shrink);
+        x[i] >= c - r && x[i] <= c + r
+    })
+}
+
+/// Checks every sample against the tube; returns (violations, samples).
+fn check_flight(prob: &FlightProblem, guard0: &[f64; 9], alt: f64, seed: u64) -> (usize, usize, Status) {
+    let tube = tm::tube(prob, &TmConfig::default());
+    let steps = &tube.steps;
+    assert!(!steps.is_empty());
+    // Steps cover [0, t_end] without gaps.
+    assert_eq!(steps[0].t0, 0.0);
+    for w in steps.windows(2) {
+        assert_eq!(w[0].t1, w[1].t0);
+    }
+    let t_end = steps.last().unwrap().t1;
+    let p = prob.params;
+    let leg = prob.leg;
+    let n = (t_end / H).floor() as usize;
+    // Reference at grid points and midpoints, shared by all samples.
+    let refs: Vec<RefPoint<f64>> = (0..=n).map(|k| model::reference(&p, &leg, k as f64 * H)).collect();
+    let mids: Vec<RefPoint<f64>> = (0..n)
+        .map(|k| model::reference(&p, &leg, (k as f64 + 0.5) * H))
+        .collect();
+    let t_last = n as f64 * H;
+    let shrink = shrink_frac();
+    let t_after = after();
+    let xs = samples(guard0, alt, 500, seed);
+    let nsamp = xs.len();
+    let verified = tube.status == Status::Verified;
+    let bad: usize = xs
+        .par_iter()
+        .map(|x0| {
+            let mut x = *x0;
+            let mut idx = 0usize;
+            let mut bad = 0usize;
+            let check = |t: f64, x: &[f64; 9], idx: &mut usize| -> bool {
+                while *idx < steps.len() && steps[*idx].t1 < t {
+                    *idx += 1;
+                }
+                if *idx >= steps.len() || t < t_after {
+                    return true; // beyond the tube (t > t_end): not claimed
+                }
+                let mut ok = in_box(&steps[*idx], x, shrink);
+                // A shared step end lies in both steps.
+                if steps[*idx].t1 == t && *idx + 1 < steps.len() {
+                    ok &= in_box(&steps[*idx + 1], x, shrink);
+                }
+                ok
+            };
+            for k in 0..=n {
+                let t = k as f64 * H;
+                if !check(t, &x, &mut idx) {
+                    bad += 1;
+                    break;
+                }
+                if k < n {
+                    x = rk4(&p, &refs[k], &mids[k], &refs[k + 1], &x, H);
+                }
+            }
+            if bad == 0 && t_end > t_last {
+                // Last partial step to t_end exactly.
+                let h = t_end - t_last;
+                let rm = model::reference(&p, &leg, t_last + 0.5 * h);
+                let r1 = model::reference(&p, &leg, t_end);
+                x = rk4(&p, &refs[n], &rm, &r1, &x, h);
+                if !check(t_end, &x, &mut idx) {
+                    bad += 1;
+                }
+            }
+            if bad == 0 && verified {
+                // Final state in Grd(d) at t*.
+                let goal = [leg.r1[0], leg.r1[1], leg.r1[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+                if !(0..9).all(|i| (x[i] - goal[i]).abs() <= prob.guard[i]) {
+                    bad += 1;
+                }
+            }
+            bad
+        })
+        .sum();
+    (bad, nsamp, tube.status)
+}
+
+const DS: [[i32; 2]; 5] = [[0, 0], [0, 1], [1, 1], [3, 3], [-3, 2]];
+
+fn spec() -> shieldc::spec::ShieldSpec {
+    load_spec(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/grid4x4-thesis-guard.toml")).unwrap()
+}
+
+#[test]
+fn tm_tubes_contain_sampled_flights_full_guard() {
+    let spec = spec();
+    for (k, d) in DS.iter().enumerate() {
+        let prob = flight_problem(&spec, *d);
+        let (bad, n, status) = check_flight(&prob, &prob.guard.clone(), spec.grid.altitude, 100 + k as u64);
+        eprintln!("full guard d={d:?}: {status:?}, {bad}/{n} samples outside");
+        assert!(n >= 1000);
+        assert_eq!(bad, 0, "d={d:?}: {bad} of {n} samples leave the tube");
+    }
+}
+
+#[test]
+fn tm_tubes_contain_sampled_flights_scaled_guard() {
+    let spec = spec();
+    for (k, d) in DS.iter().enumerate() {
+        let mut prob = flight_problem(&spec, *d);
+        prob.guard = prob.guard.map(|g| 0.2 * g);
+        let (bad, n, status) = check_flight(&prob, &prob.guard.clone(), spec.grid.altitude, 200 + k as u64);
+        eprintln!("0.2 guard d={d:?}: {status:?}, {bad}/{n} samples outside or not in Grd at t*");
+        assert!(n >= 1000);
+        assert_eq!(status, Status::Verified, "d={d:?}");
+        assert_eq!(bad, 0, "d={d:?}: {bad} of {n} samples leave the tube");
+    }
+}
