@@ -7,9 +7,16 @@ fn main() {
     let a: Vec<String> = std::env::args().collect();
     let dr: i32 = a.get(1).and_then(|s| s.parse().ok()).unwrap_or(0);
     let dc: i32 = a.get(2).and_then(|s| s.parse().ok()).unwrap_or(0);
-    let path = a.get(3).cloned().filter(|s| !s.is_empty()).unwrap_or_else(|| {
-        format!("{}/../scenarios/grid4x4-thesis-guard.toml", env!("CARGO_MANIFEST_DIR"))
-    });
+    let path = a
+        .get(3)
+        .cloned()
+        .filter(|s| !s.is_empty())
+        .unwrap_or_else(|| {
+            format!(
+                "{}/../scenarios/grid4x4-thesis-guard.toml",
+                env!("CARGO_MANIFEST_DIR")
+            )
+        });
     let frac: f64 = a.get(4).and_then(|s| s.parse().ok()).unwrap_or(1.0);
     let spec = shieldc::spec::load_spec(std::path::Path::new(&path)).expect("spec");
     let mut prob = shieldc::compile::flight_problem(&spec, [dr, dc]);
@@ -18,15 +25,39 @@ fn main() {
     let t0 = std::time::Instant::now();
     let mut next = 0.0;
     let mut cfg = TmConfig::default();
-    if let Ok(v) = std::env::var("SHRINK") { cfg.shrink_delta_max = v.parse().unwrap(); }
-    if let Ok(v) = std::env::var("TMJ") { cfg.tm_jacobian = v == "1"; }
-    if let Ok(v) = std::env::var("STEP") { cfg.step = v.parse().unwrap(); }
+    if let Ok(v) = std::env::var("SHRINK") {
+        cfg.shrink_delta_max = v.parse().unwrap();
+    }
+    if let Ok(v) = std::env::var("TMJ") {
+        cfg.tm_jacobian = v == "1";
+    }
+    if let Ok(v) = std::env::var("GENS") {
+        cfg.max_generators = v.parse().unwrap();
+    }
+    if let Ok(v) = std::env::var("STEP") {
+        cfg.step = v.parse().unwrap();
+    }
     let tube = tm::tube_observed(&prob, &cfg, &mut |t, d, z| {
         if t + 1e-9 >= next {
-            next += std::env::var("EVERY").ok().and_then(|s| s.parse().ok()).unwrap_or(0.5);
-            let f = |v: Vec<f64>| v.iter().map(|x| format!("{:8.3e}", x)).collect::<Vec<_>>().join(" ");
-            println!("t={:6.2} dev/g {}", t, f((0..9).map(|i| d[i].mag() / prob.guard[i]).collect()));
-            println!("         zon/g {}", f((0..9).map(|i| z[i] / prob.guard[i]).collect()));
+            next += std::env::var("EVERY")
+                .ok()
+                .and_then(|s| s.parse().ok())
+                .unwrap_or(0.5);
+            let f = |v: Vec<f64>| {
+                v.iter()
+                    .map(|x| format!("{:8.3e}", x))
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            };
+            println!(
+                "t={:6.2} dev/g {}",
+                t,
+                f((0..9).map(|i| d[i].mag() / prob.guard[i]).collect())
+            );
+            println!(
+                "         zon/g {}",
+                f((0..9).map(|i| z[i] / prob.guard[i]).collect())
+            );
         }
     });
     println!(

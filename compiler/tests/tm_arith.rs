@@ -18,7 +18,13 @@ fn random_tm(rng: &mut ChaCha8Rng, c0: f64, scale: f64, rem: f64) -> Tm {
             if (m, k) == (0, 0) || rng.random_range(0.0..1.0) < 0.5 {
                 continue;
             }
-            let deg = if m == 0 { 0 } else if m <= NX { 1 } else { 2 };
+            let deg = if m == 0 {
+                0
+            } else if m <= NX {
+                1
+            } else {
+                2
+            };
             let s = scale * 0.3f64.powi(deg as i32 + k as i32 - 1);
             t.set_coef(m, k, s * rng.random_range(-1.0..1.0));
         }
@@ -133,7 +139,12 @@ fn deviation_field_encloses() {
     let leg = model::Leg::new(&p, [0.0, 0.0, 10.0], [30.0, -20.0, 10.0]);
     let guard = [1.0, 1.0, 0.5, 0.5, 0.5, 0.5, 0.1, 0.1, 0.1];
     let mut rng = ChaCha8Rng::seed_from_u64(11);
-    for &(t0, h) in &[(0.0, 0.02), (3.0, 0.02), (leg.duration - 0.02, 0.02), (leg.duration + 1.0, 0.05)] {
+    for &(t0, h) in &[
+        (0.0, 0.02),
+        (3.0, 0.02),
+        (leg.duration - 0.02, 0.02),
+        (leg.duration + 1.0, 0.05),
+    ] {
         let rf = shieldc::tm::reference_tm(&p, &leg, t0, h);
         let x: [Tm; 9] = core::array::from_fn(|i| Tm::xi(i, 0.0, guard[i]));
         let f = model::deviation_field(&p, &rf, &x);

@@ -36,7 +36,14 @@ fn closed(p: &Params, rf: &RefPoint<f64>, x: &[f64; 9]) -> [f64; 9] {
     model::closed_loop(p, rf, x)
 }
 
-fn rk4(p: &Params, r0: &RefPoint<f64>, rm: &RefPoint<f64>, r1: &RefPoint<f64>, x: &[f64; 9], h: f64) -> [f64; 9] {
+fn rk4(
+    p: &Params,
+    r0: &RefPoint<f64>,
+    rm: &RefPoint<f64>,
+    r1: &RefPoint<f64>,
+    x: &[f64; 9],
+    h: f64,
+) -> [f64; 9] {
     let add = |x: &[f64; 9], k: &[f64; 9], s: f64| -> [f64; 9] {
         core::array::from_fn(|i| x[i] + s * k[i])
     };
@@ -90,7 +97,12 @@ fn in_box(st: &TubeStep, x: &[f64; 9], shrink: f64) -> bool {
 }
 
 /// Checks every sample against the tube; returns (violations, samples).
-fn check_flight(prob: &FlightProblem, guard0: &[f64; 9], alt: f64, seed: u64) -> (usize, usize, Status) {
+fn check_flight(
+    prob: &FlightProblem,
+    guard0: &[f64; 9],
+    alt: f64,
+    seed: u64,
+) -> (usize, usize, Status) {
     let tube = tm::tube(prob, &TmConfig::default());
     let steps = &tube.steps;
     assert!(!steps.is_empty());
@@ -104,7 +116,9 @@ fn check_flight(prob: &FlightProblem, guard0: &[f64; 9], alt: f64, seed: u64) ->
     let leg = prob.leg;
     let n = (t_end / H).floor() as usize;
     // Reference at grid points and midpoints, shared by all samples.
-    let refs: Vec<RefPoint<f64>> = (0..=n).map(|k| model::reference(&p, &leg, k as f64 * H)).collect();
+    let refs: Vec<RefPoint<f64>> = (0..=n)
+        .map(|k| model::reference(&p, &leg, k as f64 * H))
+        .collect();
     let mids: Vec<RefPoint<f64>> = (0..n)
         .map(|k| model::reference(&p, &leg, (k as f64 + 0.5) * H))
         .collect();
@@ -156,7 +170,9 @@ fn check_flight(prob: &FlightProblem, guard0: &[f64; 9], alt: f64, seed: u64) ->
             }
             if bad == 0 && verified {
                 // Final state in Grd(d) at t*.
-                let goal = [leg.r1[0], leg.r1[1], leg.r1[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+                let goal = [
+                    leg.r1[0], leg.r1[1], leg.r1[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                ];
                 if !(0..9).all(|i| (x[i] - goal[i]).abs() <= prob.guard[i]) {
                     bad += 1;
                 }
@@ -170,7 +186,8 @@ fn check_flight(prob: &FlightProblem, guard0: &[f64; 9], alt: f64, seed: u64) ->
 const DS: [[i32; 2]; 5] = [[0, 0], [0, 1], [1, 1], [3, 3], [-3, 2]];
 
 fn spec() -> shieldc::spec::ShieldSpec {
-    load_spec(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/grid4x4-thesis-guard.toml")).unwrap()
+    load_spec(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/grid4x4-thesis-guard.toml"))
+        .unwrap()
 }
 
 #[test]
@@ -178,7 +195,12 @@ fn tm_tubes_contain_sampled_flights_full_guard() {
     let spec = spec();
     for (k, d) in DS.iter().enumerate() {
         let prob = flight_problem(&spec, *d);
-        let (bad, n, status) = check_flight(&prob, &prob.guard.clone(), spec.grid.altitude, 100 + k as u64);
+        let (bad, n, status) = check_flight(
+            &prob,
+            &prob.guard.clone(),
+            spec.grid.altitude,
+            100 + k as u64,
+        );
         eprintln!("full guard d={d:?}: {status:?}, {bad}/{n} samples outside");
         assert!(n >= 1000);
         assert_eq!(bad, 0, "d={d:?}: {bad} of {n} samples leave the tube");
@@ -191,7 +213,12 @@ fn tm_tubes_contain_sampled_flights_scaled_guard() {
     for (k, d) in DS.iter().enumerate() {
         let mut prob = flight_problem(&spec, *d);
         prob.guard = prob.guard.map(|g| 0.2 * g);
-        let (bad, n, status) = check_flight(&prob, &prob.guard.clone(), spec.grid.altitude, 200 + k as u64);
+        let (bad, n, status) = check_flight(
+            &prob,
+            &prob.guard.clone(),
+            spec.grid.altitude,
+            200 + k as u64,
+        );
         eprintln!("0.2 guard d={d:?}: {status:?}, {bad}/{n} samples outside or not in Grd at t*");
         assert!(n >= 1000);
         assert_eq!(status, Status::Verified, "d={d:?}");

@@ -277,4 +277,3 @@ pub(crate) fn a_priori(p: &Params, rf: &RefPoint<Iv>, b: &[f64; 9], h: f64) -> O
     }
     None
 }
-

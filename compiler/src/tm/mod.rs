@@ -61,7 +61,7 @@ use crate::interval::Iv;
 use crate::model::{self, Leg, Params, RefPoint};
 use crate::reach::{reference_over, FlightProblem, Tube};
 use crate::scalar::Dual;
-use lohner::{MR, ERR, TINY};
+use lohner::{ERR, MR, TINY};
 pub use poly::Tm;
 
 /// Tuning of the Taylor-model engine. Soundness does not depend on it.
@@ -167,7 +167,10 @@ pub fn tm_step(p: &Params, rf: &RefPoint<Tm>, p0: &[Tm; 9], h: f64) -> Option<[T
         }
         let y = picard(p, rf, p0, &xw, h);
         let d: [Iv; 9] = core::array::from_fn(|i| (y[i] - x[i]).range());
-        if d.iter().zip(winf.iter()).all(|(a, b)| a.is_finite() && a.subset_of(*b)) {
+        if d.iter()
+            .zip(winf.iter())
+            .all(|(a, b)| a.is_finite() && a.subset_of(*b))
+        {
             // The solution is a fixed point of Φ, so it lies in
             // Φ(x + winf) ⊆ x + d.
             let mut out = x;
@@ -227,8 +230,7 @@ fn try_step(
     }
     let c = (norm.exp() - 1.0) * (1.0 + 1e-12) + TINY;
     let hsum: f64 = hull.iter().sum::<f64>() * (1.0 + ERR);
-    let zstep: [f64; 9] =
-        core::array::from_fn(|i| (hull[i] + c * hsum) * (1.0 + ERR) + TINY);
+    let zstep: [f64; 9] = core::array::from_fn(|i| (hull[i] + c * hsum) * (1.0 + ERR) + TINY);
     let jac = if cfg.tm_jacobian {
         // Every solution from P(ξ) + s z (s ∈ [0,1], z ∈ Z) lies, at time
         // t0 + hτ, in x(ξ, τ) + [Y]|z| ⊆ x(ξ, τ) + zstep: evaluate D_e F on

@@ -243,7 +243,10 @@ impl Tm {
                 nt[k] += a;
             }
         }
-        (nd.map(|x| up(x * (1.0 + ERR))), nt.map(|x| up(x * (1.0 + ERR))))
+        (
+            nd.map(|x| up(x * (1.0 + ERR))),
+            nt.map(|x| up(x * (1.0 + ERR))),
+        )
     }
 
     /// Value at `τ = 1` (a model in `ξ` only, stored with `k = 0`).
