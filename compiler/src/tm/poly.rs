@@ -38,6 +38,9 @@ pub const NC: usize = NM * (KT + 1);
 
 /// Rounding-error factor of a coefficient (≥ γ_32 = 32u/(1-32u)).
 const ERR: f64 = 1e-14;
+/// Relative rounding error of a sum of ≤ 1000 non-negative doubles
+/// (≥ γ_1000 ≈ 1.1e-13).
+const SUM: f64 = 1e-12;
 /// Absolute underflow allowance per operation.
 const TINY: f64 = 1e-290;
 
@@ -90,18 +93,16 @@ fn pairs() -> &'static Pairs {
     })
 }
 
-/// Enclosure of `Σ_k c_k τ^k` over `τ ∈ [0, 1]` (degree `KT = 3`): the hull
-/// of the Bernstein coefficients `b_i = Σ_{k ≤ i} C(i,k)/C(3,k) c_k`.
-fn bernstein_range(c: &[f64]) -> Iv {
-    debug_assert_eq!(c.len(), 4);
-    let p = Iv::point;
-    let (c0, c1, c2, c3) = (p(c[0]), p(c[1]), p(c[2]), p(c[3]));
-    let third = p(1.0) / p(3.0);
-    let b0 = c0;
-    let b1 = c0 + c1 * third;
-    let b2 = c0 + (c1 + c1 + c2) * third;
-    let b3 = c0 + c1 + c2 + c3;
-    b0.hull(b1).hull(b2).hull(b3)
+/// Hull of the Bernstein coefficients of `Σ_k c_k τ^k` (KT = 3) in f64,
+/// without error margin (the caller adds it).
+#[inline]
+fn bernstein_f64(c: &[f64]) -> (f64, f64) {
+    let third = 1.0 / 3.0;
+    let b0 = c[0];
+    let b1 = c[0] + c[1] * third;
+    let b2 = c[0] + (c[1] + c[1] + c[2]) * third;
+    let b3 = c[0] + c[1] + c[2] + c[3];
+    (b0.min(b1).min(b2.min(b3)), b0.max(b1).max(b2.max(b3)))
 }
 
 #[inline]
@@ -187,12 +188,6 @@ impl Tm {
         s
     }
 
-    /// `Σ |c|` (an upper bound, rounded up).
-    fn l1(&self) -> f64 {
-        let s: f64 = self.c.iter().map(|x| x.abs()).sum();
-        up(s * (1.0 + ERR))
-    }
-
     /// Enclosure of the polynomial part over the domain (remainder excluded).
     ///
     /// For each `ξ`-monomial the coefficient `c(τ) = Σ_k c_k τ^k` is bounded
@@ -202,24 +197,39 @@ impl Tm {
     /// then `ξ^m c(τ)` lies in `c(τ)·[0, 1]` (constant or square) or in
     /// `±max|c(τ)|`.
     pub fn poly_range(&self) -> Iv {
+        // In f64 with explicit error margins (cheaper than `Iv` ops): each
+        // Bernstein coefficient below is a sum of ≤ 4 terms with one
+        // rounded division, error ≤ 4u Σ_k |c_k|; the final sums have ≤ 55
+        // terms, error ≤ γ_55 Σ |terms|; both are below `ERR` times the
+        // stated sums.
         let sq = &pairs().square;
-        let mut acc = Iv::point(0.0);
-        let mut acc_sym = Iv::point(0.0); // Σ max|c(τ)| of symmetric monomials
+        let (mut lo, mut hi, mut mag) = (0.0f64, 0.0f64, 0.0f64);
         for m in 0..NM {
             let cs = &self.c[at(m, 0)..at(m, 0) + KT + 1];
-            if cs.iter().all(|&x| x == 0.0) {
-                continue;
-            }
-            let ct = bernstein_range(cs);
-            if m == 0 {
-                acc = acc + ct;
-            } else if sq[m] {
-                acc = acc + Iv::new(ct.lo.min(0.0), ct.hi.max(0.0));
+            let (blo, bhi) = if cs[1..].iter().all(|&x| x == 0.0) {
+                if cs[0] == 0.0 {
+                    continue;
+                }
+                (cs[0], cs[0])
             } else {
-                acc_sym = acc_sym + Iv::point(ct.mag());
-            }
+                let (blo, bhi) = bernstein_f64(cs);
+                let e = ERR * (cs[0].abs() + cs[1].abs() + cs[2].abs() + cs[3].abs());
+                (blo - e, bhi + e)
+            };
+            let (l, h) = if m == 0 {
+                (blo, bhi)
+            } else if sq[m] {
+                (blo.min(0.0), bhi.max(0.0))
+            } else {
+                let a = blo.abs().max(bhi.abs());
+                (-a, a)
+            };
+            lo += l;
+            hi += h;
+            mag += l.abs() + h.abs();
         }
-        acc + Iv::sym(acc_sym.hi)
+        let e = ERR * mag + TINY;
+        Iv::new((lo - e).next_down(), (hi + e).next_up())
     }
 
     /// Enclosure of the model over the domain.
@@ -231,21 +241,28 @@ impl Tm {
         self.r.is_finite() && self.c.iter().all(|x| x.is_finite())
     }
 
-    /// `Σ_{deg_ξ = d} |c|` for d = 1, 2, and `Σ_m |c_{m,k}|` per τ power.
-    fn norms(&self) -> ([f64; 3], [f64; KT + 1]) {
+    /// `Σ_{deg_ξ = d} |c|` for d = 0, 1, 2, `Σ_m |c_{m,k}|` per τ power
+    /// (both rounded up), and which `ξ`-monomial rows are not all zero.
+    fn norms_nz(&self) -> ([f64; 3], [f64; KT + 1], [bool; NM]) {
         let mut nd = [0.0f64; 3];
         let mut nt = [0.0f64; KT + 1];
+        let mut nz = [false; NM];
         for m in 0..NM {
             let d = degree(m);
+            let mut row = 0.0;
             for k in 0..=KT {
                 let a = self.c[at(m, k)].abs();
-                nd[d] += a;
+                row += a;
                 nt[k] += a;
             }
+            nd[d] += row;
+            nz[m] = row != 0.0;
         }
+        // Sums of ≤ 220 non-negative terms: relative error ≤ γ_220 < SUM.
         (
-            nd.map(|x| up(x * (1.0 + ERR))),
-            nt.map(|x| up(x * (1.0 + ERR))),
+            nd.map(|x| up(x * (1.0 + SUM))),
+            nt.map(|x| up(x * (1.0 + SUM))),
+            nz,
         )
     }
 
@@ -287,7 +304,7 @@ impl Tm {
         }
         // ∫_0^τ ρ(σ) dσ with ρ(σ) ∈ r and τ ∈ [0, 1] lies in hull(0, r).
         let ri = Iv::new(self.r.lo.min(0.0), self.r.hi.max(0.0));
-        out.r = ri + Iv::sym(up(up(drop * (1.0 + ERR)) + err * ERR) + TINY);
+        out.r = ri + Iv::sym(up(up(drop * (1.0 + SUM)) + err * ERR) + TINY);
         out
     }
 
@@ -406,16 +423,16 @@ impl Mul for Tm {
     fn mul(self, o: Tm) -> Tm {
         let pr = pairs();
         let mut out = Tm::zero();
-        let (na, ta) = self.norms();
-        let (nb, tb) = o.norms();
+        let (na, ta, nza) = self.norms_nz();
+        let (nb, tb, nzb) = o.norms_nz();
         // Kept monomials: ξ-degree ≤ 2 and τ-degree ≤ KT.
         for &(a, b, g) in pr.v.iter() {
             let (a, b, g) = (a as usize, b as usize, g as usize);
-            let ra = &self.c[at(a, 0)..at(a, 0) + KT + 1];
-            let rb = &o.c[at(b, 0)..at(b, 0) + KT + 1];
-            if ra.iter().all(|&x| x == 0.0) || rb.iter().all(|&x| x == 0.0) {
+            if !nza[a] || !nzb[b] {
                 continue;
             }
+            let ra = &self.c[at(a, 0)..at(a, 0) + KT + 1];
+            let rb = &o.c[at(b, 0)..at(b, 0) + KT + 1];
             let dst = &mut out.c[at(g, 0)..at(g, 0) + KT + 1];
             for k in 0..=KT {
                 let x = ra[k];
@@ -436,14 +453,21 @@ impl Mul for Tm {
                 drop_t += ta[k] * tb[l];
             }
         }
-        let l1a = self.l1();
-        let l1b = o.l1();
+        // Σ|c| = Σ_d na[d] (each already rounded up); round the sum up.
+        let l1a = up((na[0] + na[1] + na[2]) * (1.0 + SUM));
+        let l1b = up((nb[0] + nb[1] + nb[2]) * (1.0 + SUM));
         let round = l1a * l1b * ERR;
         let drop = up(up(up(drop_x + drop_t) * (1.0 + ERR)) + round) + TINY;
         // Remainders: (A + ra)(B + rb) - AB = A rb + ra B + ra rb.
-        let pa = self.poly_range();
-        let pb = o.poly_range();
-        out.r = pa * o.r + self.r * pb + self.r * o.r + Iv::sym(drop);
+        let zero = |r: Iv| r.lo == 0.0 && r.hi == 0.0;
+        let mut r = self.r * o.r + Iv::sym(drop);
+        if !zero(o.r) {
+            r = r + self.poly_range() * o.r;
+        }
+        if !zero(self.r) {
+            r = r + self.r * o.poly_range();
+        }
+        out.r = r;
         if !out.r.is_finite() {
             return Tm::entire();
         }
