@@ -22,6 +22,11 @@ fn main() {
     let mut prob = shieldc::compile::flight_problem(&spec, [dr, dc]);
     let g = prob.guard;
     prob.guard = g.map(|x| x * frac);
+    // SCALES="s0,...,s8": per-component guard scales (overrides fraction).
+    if let Ok(v) = std::env::var("SCALES") {
+        let sc: Vec<f64> = v.split(',').map(|x| x.parse().unwrap()).collect();
+        prob.guard = core::array::from_fn(|i| g[i] * sc[i]);
+    }
     let t0 = std::time::Instant::now();
     let mut next = 0.0;
     let mut cfg = TmConfig::default();

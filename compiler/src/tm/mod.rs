@@ -86,7 +86,7 @@ impl Default for TmConfig {
     fn default() -> Self {
         TmConfig {
             step: 0.02,
-            max_generators: 45,
+            max_generators: 135,
             dyson_terms: 4,
             tm_jacobian: true,
             shrink_delta_max: 0.0,
