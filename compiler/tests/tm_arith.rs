@@ -25,7 +25,7 @@ fn random_tm(rng: &mut ChaCha8Rng, c0: f64, scale: f64, rem: f64) -> Tm {
             } else {
                 2
             };
-            let s = scale * 0.3f64.powi(deg as i32 + k as i32 - 1);
+            let s = scale * 0.3f64.powi(deg + k as i32 - 1);
             t.set_coef(m, k, s * rng.random_range(-1.0..1.0));
         }
     }

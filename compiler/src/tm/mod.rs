@@ -53,6 +53,11 @@
 //! The flight ends at the first step end `t* ≥ T(d)` at which
 //! `range(P) + box(Z)` fits in the guard half-widths, as in `reach`.
 
+// Indexed loops over parallel coefficient arrays read closest to the
+// formulas; negated comparisons (`!(x < y)`) are deliberate: they fail
+// closed on NaN.
+#![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod lohner;
 pub mod poly;
 

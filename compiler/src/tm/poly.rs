@@ -23,6 +23,11 @@
 //!   interval arithmetic, their midpoints used and their radii swept into
 //!   the remainder (Makino & Berz 2003, §4).
 
+// Indexed loops over parallel coefficient arrays read closest to the
+// formulas; negated comparisons (`!(x < y)`) are deliberate: they fail
+// closed on NaN.
+#![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
+
 use crate::interval::Iv;
 use crate::scalar::Scalar;
 use core::ops::{Add, Div, Mul, Neg, Sub};
