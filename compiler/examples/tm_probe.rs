@@ -33,6 +33,9 @@ fn main() {
     if let Ok(v) = std::env::var("SHRINK") {
         cfg.shrink_delta_max = v.parse().unwrap();
     }
+    if let Ok(v) = std::env::var("AFF") {
+        cfg.affine_errors = v == "1";
+    }
     if let Ok(v) = std::env::var("TMJ") {
         cfg.tm_jacobian = v == "1";
     }

@@ -58,6 +58,7 @@
 // closed on NaN.
 #![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod affine;
 pub mod lohner;
 pub mod poly;
 
@@ -66,6 +67,7 @@ use crate::interval::Iv;
 use crate::model::{self, Leg, Params, RefPoint};
 use crate::reach::{reference_over, FlightProblem, Tube};
 use crate::scalar::Dual;
+use affine::{AGen, AffM};
 use lohner::{ERR, MR, TINY};
 pub use poly::Tm;
 
@@ -82,6 +84,9 @@ pub struct TmConfig {
     /// model (tighter, ~10 field evaluations) instead of only on the
     /// a-priori box.
     pub tm_jacobian: bool,
+    /// Propagate the errors with generators affine in `ξ` through a flow
+    /// Jacobian affine in `ξ` (`affine.rs`); needs `tm_jacobian`.
+    pub affine_errors: bool,
     /// Absorb the error zonotope into the polynomial (shrink wrapping) when
     /// that enlarges the domain by at most this relative amount; 0 = never.
     pub shrink_delta_max: f64,
@@ -94,6 +99,7 @@ impl Default for TmConfig {
             max_generators: 135,
             dyson_terms: 4,
             tm_jacobian: true,
+            affine_errors: true,
             shrink_delta_max: 0.0,
         }
     }
@@ -197,14 +203,14 @@ enum StepFail {
 struct StepOut {
     step: TubeStep,
     poly: [Tm; 9],
-    gens: Vec<[f64; 9]>,
+    gens: Vec<AGen>,
 }
 
 fn try_step(
     prob: &FlightProblem,
     cfg: &TmConfig,
     poly: &[Tm; 9],
-    gens: &[[f64; 9]],
+    gens: &[AGen],
     hull: &[f64; 9],
     t0: f64,
     t1: f64,
@@ -234,35 +240,62 @@ fn try_step(
         return Err(StepFail::Retry);
     }
     let c = (norm.exp() - 1.0) * (1.0 + 1e-12) + TINY;
-    let hsum: f64 = hull.iter().sum::<f64>() * (1.0 + ERR);
-    let zstep: [f64; 9] = core::array::from_fn(|i| (hull[i] + c * hsum) * (1.0 + ERR) + TINY);
-    let jac = if cfg.tm_jacobian {
+    // |Y(s) - I| ≤ exp(s A) - I ≤ exp(h A) - I entrywise, A = |J| over the
+    // a-priori box (comparison with the positive system: the Picard
+    // iterates of Y' = J Y are dominated by those of Y' = A Y).
+    let e = exp_minus_identity(&n_abs, norm);
+    let hv = nalgebra::SVector::<f64, 9>::from_column_slice(hull);
+    let ez = e * hv;
+    let zstep: [f64; 9] =
+        core::array::from_fn(|i| (hull[i] + ez[i] * (1.0 + 1e-12)) * (1.0 + ERR) + TINY);
+    let jac: AffM = if cfg.tm_jacobian {
         // Every solution from P(ξ) + s z (s ∈ [0,1], z ∈ Z) lies, at time
         // t0 + hτ, in x(ξ, τ) + [Y]|z| ⊆ x(ξ, τ) + zstep: evaluate D_e F on
-        // that Taylor model (forward-mode AD over Tm) and bound its range;
-        // intersect with the interval Jacobian over the a-priori box (both
-        // enclose D_e F along every solution of the step).
+        // that Taylor model (forward-mode AD over Tm): an enclosure of the
+        // Jacobian along every such solution, pointwise in ξ.
         let rd = rf_tm.map(Dual::konst);
         let xd: [Dual<Tm>; 9] =
             core::array::from_fn(|i| Dual::var(x[i].add_iv(Iv::sym(zstep[i])), i));
         let out = model::deviation_field(p, &rd, &xd);
-        let jt: [[Iv; 9]; 9] = core::array::from_fn(|i| {
-            core::array::from_fn(|j| {
-                let a = out[i].d[j].range();
-                let b = jac_iv[i][j];
-                let (lo, hi) = (a.lo.max(b.lo), a.hi.min(b.hi));
-                if a.is_finite() && lo <= hi {
-                    Iv::new(lo, hi)
-                } else {
-                    b
+        if cfg.affine_errors {
+            let jt: [[Tm; 9]; 9] = core::array::from_fn(|i| out[i].d);
+            let mut a = AffM::from_tms(&jt).ok_or(StepFail::Retry)?;
+            // Entrywise, keep whichever enclosure wraps less: the affine one
+            // (wrapped part `r`) or the interval over the a-priori box (mid
+            // ± rad). Each encloses J_ij along every solution, for each ξ.
+            for i in 0..9 {
+                for j in 0..9 {
+                    if !(a.r[(i, j)] <= jac0.rad[(i, j)]) {
+                        a.a0[(i, j)] = jac0.mid[(i, j)];
+                        for v in 0..9 {
+                            a.ai[v][(i, j)] = 0.0;
+                        }
+                        a.r[(i, j)] = jac0.rad[(i, j)];
+                    }
                 }
-            })
-        });
-        MR::from_iv(&jt)
+            }
+            a
+        } else {
+            // Ranges, intersected with the interval Jacobian over the
+            // a-priori box (both enclose D_e F along every solution).
+            let jt: [[Iv; 9]; 9] = core::array::from_fn(|i| {
+                core::array::from_fn(|j| {
+                    let a = out[i].d[j].range();
+                    let b = jac_iv[i][j];
+                    let (lo, hi) = (a.lo.max(b.lo), a.hi.min(b.hi));
+                    if a.is_finite() && lo <= hi {
+                        Iv::new(lo, hi)
+                    } else {
+                        b
+                    }
+                })
+            });
+            aff_of_mr(&MR::from_iv(&jt))
+        }
     } else {
-        jac0
+        aff_of_mr(&jac0)
     };
-    let m = lohner::flow_jacobian(&jac, h, cfg.dyson_terms).ok_or(StepFail::Retry)?;
+    let m = affine::flow(&jac, h, cfg.dyson_terms, c).ok_or(StepFail::Retry)?;
     // Tube over the step.
     let xr = [
         rf.pos[0],
@@ -307,20 +340,12 @@ fn try_step(
         new_poly[i] = q;
         fresh[i] = rest.mag().next_up();
     }
-    // Error zonotope: mid(M) Z plus box(rad(M)|Z|) plus the fresh box.
-    let mut new_gens = Vec::with_capacity(gens.len() + 18);
-    for g in gens {
-        new_gens.push(lohner::mv(&m.mid, g));
-    }
-    let rb = lohner::mv(&m.rad, hull);
-    let ab = lohner::mv(&m.mid.abs(), hull);
+    // Error zonotope: M(ξ) Z (affine part kept, rest boxed) plus the fresh box.
+    let (mut new_gens, res) = affine::propagate(gens, &m);
     for i in 0..9 {
-        let r = (rb[i] + ab[i] * ERR) * (1.0 + ERR) + TINY + fresh[i];
-        let r = r * (1.0 + ERR);
+        let r = (res[i] + fresh[i]) * (1.0 + ERR) + TINY;
         if r > 0.0 {
-            let mut g = [0.0; 9];
-            g[i] = r;
-            new_gens.push(g);
+            new_gens.push(AGen::axis(i, r));
         }
     }
     Ok(StepOut {
@@ -328,6 +353,30 @@ fn try_step(
         poly: new_poly,
         gens: new_gens,
     })
+}
+
+/// Entrywise upper bound of `exp(A) - I` for a non-negative matrix `A` with
+/// `‖A‖∞ ≤ norm < 1`: `Σ_{k=1}^{6} A^k/k!` (non-negative terms, computed with
+/// relative error ≤ γ_60 < 1e-12) plus, in every entry, the tail
+/// `Σ_{k≥7} norm^k/k! ≤ 2 norm^7/7!` (entries of `A^k` are at most
+/// `‖A‖∞^k`).
+fn exp_minus_identity(a: &lohner::M9, norm: f64) -> lohner::M9 {
+    let mut term = *a;
+    let mut sum = *a;
+    for k in 2..=6 {
+        term = term * a / k as f64;
+        sum += term;
+    }
+    let tail = 2.0 * norm.powi(7) / 5040.0;
+    sum.map(|x| (x * (1.0 + 1e-12) + tail) * (1.0 + 1e-12) + TINY)
+}
+
+fn aff_of_mr(m: &MR) -> AffM {
+    AffM {
+        a0: m.mid,
+        ai: [lohner::M9::zeros(); 9],
+        r: m.rad,
+    }
 }
 
 /// Deviation box at a step end: `range(P) + box(Z)`.
@@ -349,7 +398,7 @@ pub fn tube_observed(prob: &FlightProblem, cfg: &TmConfig, obs: Observer) -> Tub
     let big_t = prob.leg.duration;
     let t_limit = big_t + prob.settle_max;
     let mut poly: [Tm; 9] = core::array::from_fn(|i| Tm::xi(i, 0.0, prob.guard[i]));
-    let mut gens: Vec<[f64; 9]> = Vec::new();
+    let mut gens: Vec<AGen> = Vec::new();
     let mut hull = [0.0f64; 9];
     let n_before = (big_t / cfg.step).ceil().max(1.0) as u64;
     let h_before = big_t / n_before as f64;
@@ -390,19 +439,13 @@ pub fn tube_observed(prob: &FlightProblem, cfg: &TmConfig, obs: Observer) -> Tub
                     }
                     poly = out.poly;
                     gens = out.gens;
-                    lohner::reduce(&mut gens, cfg.max_generators);
-                    hull = lohner::zono_hull(&gens);
+                    affine::reduce(&mut gens, cfg.max_generators);
+                    hull = affine::hull(&gens);
                     if cfg.shrink_delta_max > 0.0 {
                         if let Some((np, err)) = shrink_wrap(&poly, &hull, cfg.shrink_delta_max) {
                             poly = np;
-                            gens = (0..9)
-                                .map(|i| {
-                                    let mut g = [0.0; 9];
-                                    g[i] = err[i];
-                                    g
-                                })
-                                .collect();
-                            hull = lohner::zono_hull(&gens);
+                            gens = (0..9).map(|i| AGen::axis(i, err[i])).collect();
+                            hull = affine::hull(&gens);
                         }
                     }
                     t = t_next;

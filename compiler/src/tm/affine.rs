@@ -1,0 +1,266 @@
+//! Error propagation with generators affine in `ξ`.
+//!
+//! The first-order error zonotope of `tm` wraps, at every step, the whole
+//! variation of the flow Jacobian over the set (its dependence on `ξ`). Here
+//! the flow Jacobian is enclosed, for each fixed `ξ ∈ [-1,1]^9`, as
+//!
+//! ```text
+//! M(ξ) ∈ A0 + Σ_i ξ_i A_i + [-R, R]        (an `AffM`)
+//! ```
+//!
+//! and the errors as `z = Σ_j (g_j + G_j ξ) η_j`, `η ∈ [-1,1]^m` (`AGen`), so
+//! that only the part of the Jacobian's variation that is not affine in `ξ`
+//! (and `R`) is wrapped. Soundness, for each fixed `ξ`:
+//!
+//! * `AffM` products: `(A0 + Σ ξ_i A_i + E_A)(B0 + Σ ξ_j B_j + E_B)`
+//!   `= A0 B0 + Σ ξ_i (A_i B0 + A0 B_i) + [Σ_ij ξ_i ξ_j A_i B_j + E_A B + A E_B]`,
+//!   the bracket bounded entrywise by `(Σ|A_i|)(Σ|B_j|) + R_A |B| + |A| R_B`
+//!   with `|ξ_i| ≤ 1`, plus the rounding `γ_9 |A||B| ≤ ERR |A||B|` of the
+//!   double products (Higham Thm 3.5). So for each `ξ` the product encloses
+//!   the product of the two interval matrices `AffM(ξ)`, and the Dyson series
+//!   of `lohner::flow_jacobian` (Lohner 1987; Picard iteration of
+//!   `Y' = J(t) Y` with `J(t)` in a convex set) carries over unchanged.
+//! * Generator update: `M(ξ)(g + Gξ) = A0 g + (A0 G + [A_1 g … A_9 g]) ξ`
+//!   `+ Σ_i ξ_i A_i G ξ + E (g + G ξ)`; the last two terms are bounded by
+//!   `(Σ_i |A_i|)(|G| 1) + R (|g| + |G| 1)` and boxed.
+
+use super::lohner::{ERR, M9, TINY};
+use super::poly::Tm;
+
+/// An interval matrix depending affinely on `ξ`: `a0 + Σ ξ_i ai[i] ± r`.
+#[derive(Clone, Debug)]
+pub struct AffM {
+    pub a0: M9,
+    pub ai: [M9; 9],
+    pub r: M9,
+}
+
+fn inflate(m: M9) -> M9 {
+    m.map(|x| x * (1.0 + ERR) + TINY)
+}
+
+impl AffM {
+    pub fn identity() -> AffM {
+        AffM {
+            a0: M9::identity(),
+            ai: [M9::zeros(); 9],
+            r: M9::zeros(),
+        }
+    }
+
+    /// `Σ_i |ai|`.
+    fn sum_abs_ai(&self) -> M9 {
+        let mut s = M9::zeros();
+        for a in &self.ai {
+            s += a.abs();
+        }
+        s
+    }
+
+    /// Entrywise bound of `|a0| + Σ|ai| + r` (the magnitude over all `ξ`).
+    pub fn mag(&self) -> M9 {
+        inflate(self.a0.abs() + self.sum_abs_ai() + self.r)
+    }
+
+    /// From Taylor models `J_ij(ξ, τ)`: constant and `ξ`-linear coefficients
+    /// at `τ⁰` kept, everything else (τ-dependence, quadratic terms,
+    /// remainder) bounded by the range of the rest.
+    pub fn from_tms(j: &[[Tm; 9]; 9]) -> Option<AffM> {
+        let mut out = AffM {
+            a0: M9::zeros(),
+            ai: [M9::zeros(); 9],
+            r: M9::zeros(),
+        };
+        for i in 0..9 {
+            for k in 0..9 {
+                let mut t = j[i][k];
+                out.a0[(i, k)] = t.coef(0, 0);
+                t.set_coef(0, 0, 0.0);
+                for v in 0..9 {
+                    out.ai[v][(i, k)] = t.coef(1 + v, 0);
+                    t.set_coef(1 + v, 0, 0.0);
+                }
+                let rest = t.range();
+                if !rest.is_finite() {
+                    return None;
+                }
+                out.r[(i, k)] = rest.mag();
+            }
+        }
+        Some(out)
+    }
+
+    /// Enclosure of the product (for each `ξ`).
+    pub fn mul(&self, o: &AffM) -> AffM {
+        let a0 = self.a0 * o.a0;
+        let ai: [M9; 9] = core::array::from_fn(|i| self.ai[i] * o.a0 + self.a0 * o.ai[i]);
+        let sa = self.sum_abs_ai();
+        let sb = o.sum_abs_ai();
+        let ma = self.a0.abs() + sa + self.r;
+        let mb = o.a0.abs() + sb + o.r;
+        let r = sa * sb + self.r * mb + ma * o.r + (self.a0.abs() + sa) * (o.a0.abs() + sb) * ERR;
+        AffM {
+            a0,
+            ai,
+            r: inflate(inflate(r)),
+        }
+    }
+
+    /// `self + c o` for a double `c ≥ 0`.
+    pub fn add_scaled(&self, c: f64, o: &AffM) -> AffM {
+        let a0 = self.a0 + o.a0 * c;
+        let ai: [M9; 9] = core::array::from_fn(|i| self.ai[i] + o.ai[i] * c);
+        let err = (self.a0.abs() + self.sum_abs_ai() + (o.a0.abs() + o.sum_abs_ai()) * c) * ERR;
+        AffM {
+            a0,
+            ai,
+            r: inflate(self.r + o.r * c + err),
+        }
+    }
+
+    /// Enclosure of `{P (I + E) : |E_ij| ≤ c}`: adds `c · rowsum(|P|)`.
+    pub fn mul_y(&self, c: f64) -> AffM {
+        let m = self.mag();
+        let mut out = self.clone();
+        for i in 0..9 {
+            let rs: f64 = m.row(i).sum() * (1.0 + ERR);
+            for j in 0..9 {
+                out.r[(i, j)] += c * rs;
+            }
+        }
+        out.r = inflate(out.r);
+        out
+    }
+
+    pub fn is_finite(&self) -> bool {
+        self.a0.iter().all(|x| x.is_finite())
+            && self.r.iter().all(|x| x.is_finite())
+            && self.ai.iter().all(|a| a.iter().all(|x| x.is_finite()))
+    }
+}
+
+/// Flow Jacobian over a step: `Σ_{k<K} h^k/k! J^k + h^K/K! J^K [Y]`, with
+/// `|Y - I| ≤ c` entrywise on the step (as `lohner::flow_jacobian`, whose
+/// caller checks `h ‖|J|‖∞ < 0.9` and computes `c`).
+pub fn flow(j: &AffM, h: f64, terms: usize, c: f64) -> Option<AffM> {
+    let terms = terms.max(1);
+    let mut m = AffM::identity();
+    let mut p = j.clone();
+    let mut coef = h;
+    for k in 1..=terms {
+        if k == terms {
+            p = p.mul_y(c);
+        }
+        m = m.add_scaled(coef, &p);
+        if k < terms {
+            p = j.mul(&p);
+            coef *= h / (k + 1) as f64;
+        }
+    }
+    m.is_finite().then_some(m)
+}
+
+/// An error generator affine in `ξ`: `g + G ξ` (column `i` of `G` is the
+/// coefficient of `ξ_i`).
+#[derive(Clone, Copy, Debug)]
+pub struct AGen {
+    pub g: [f64; 9],
+    pub gx: M9,
+}
+
+impl AGen {
+    pub fn axis(i: usize, r: f64) -> AGen {
+        let mut g = [0.0; 9];
+        g[i] = r;
+        AGen { g, gx: M9::zeros() }
+    }
+    /// `|g| + |G| 1`: the generator's magnitude over all `ξ`.
+    fn mag(&self) -> [f64; 9] {
+        core::array::from_fn(|i| {
+            self.g[i].abs() + self.gx.row(i).iter().map(|x| x.abs()).sum::<f64>()
+        })
+    }
+}
+
+/// Box `[-b, b]` containing the zonotope for every `ξ`.
+pub fn hull(gens: &[AGen]) -> [f64; 9] {
+    let mut b = [0.0f64; 9];
+    for g in gens {
+        let m = g.mag();
+        for i in 0..9 {
+            b[i] += m[i];
+        }
+    }
+    let n = gens.len() as f64;
+    b.map(|x| x * (1.0 + ERR * (10.0 + n)) + TINY)
+}
+
+/// `M(ξ) z` for every generator, plus the boxed residual (half-widths).
+pub fn propagate(gens: &[AGen], m: &AffM) -> (Vec<AGen>, [f64; 9]) {
+    let sai = m.sum_abs_ai();
+    let mut out = Vec::with_capacity(gens.len() + 9);
+    let mut sg = [0.0f64; 9]; // Σ_j |G_j| 1
+    let mut hl = [0.0f64; 9]; // Σ_j |g_j| + |G_j| 1
+    for gen in gens {
+        let gv = nalgebra::SVector::<f64, 9>::from_column_slice(&gen.g);
+        let g = m.a0 * gv;
+        let mut gx = m.a0 * gen.gx;
+        for i in 0..9 {
+            let col = m.ai[i] * gv;
+            for r in 0..9 {
+                gx[(r, i)] += col[r];
+            }
+        }
+        let mg = gen.mag();
+        for r in 0..9 {
+            sg[r] += gen.gx.row(r).iter().map(|x| x.abs()).sum::<f64>();
+            hl[r] += mg[r];
+        }
+        out.push(AGen {
+            g: core::array::from_fn(|i| g[i]),
+            gx,
+        });
+    }
+    let n = gens.len() as f64;
+    let sg = nalgebra::SVector::<f64, 9>::from_column_slice(&sg) * (1.0 + ERR * (10.0 + n));
+    let hl = nalgebra::SVector::<f64, 9>::from_column_slice(&hl) * (1.0 + ERR * (10.0 + n));
+    // Σ_i ξ_i A_i G ξ, E (g + G ξ), and the rounding of the new coefficients
+    // (each a dot product of ≤ 18 terms: ≤ ERR (|A0| + Σ|A_i|) hull).
+    let res = sai * sg + m.r * hl + (m.a0.abs() + sai) * hl * ERR;
+    let res: [f64; 9] = core::array::from_fn(|i| res[i] * (1.0 + ERR) * (1.0 + ERR) + TINY);
+    (out, res)
+}
+
+/// Girard's reduction for affine generators: box the ones with the
+/// smallest `‖mag‖₁ - ‖mag‖∞` until at most `max` remain.
+pub fn reduce(gens: &mut Vec<AGen>, max: usize) {
+    if gens.len() <= max {
+        return;
+    }
+    let keep = max.saturating_sub(9);
+    let score = |g: &AGen| {
+        let m = g.mag();
+        let l1: f64 = m.iter().sum();
+        let li = m.iter().fold(0.0f64, |a, x| a.max(*x));
+        l1 - li
+    };
+    let mut scored: Vec<(f64, usize)> = gens
+        .iter()
+        .enumerate()
+        .map(|(i, g)| (score(g), i))
+        .collect();
+    scored.sort_by(|a, b| {
+        b.0.partial_cmp(&a.0)
+            .unwrap_or(core::cmp::Ordering::Equal)
+            .then(a.1.cmp(&b.1))
+    });
+    let kept: Vec<AGen> = scored[..keep].iter().map(|&(_, i)| gens[i]).collect();
+    let boxed: Vec<AGen> = scored[keep..].iter().map(|&(_, i)| gens[i]).collect();
+    let b = hull(&boxed);
+    *gens = kept;
+    for i in 0..9 {
+        if b[i] > 0.0 {
+            gens.push(AGen::axis(i, b[i]));
+        }
+    }
+}
