@@ -191,3 +191,78 @@ fn tm_step_encloses_simulation() {
         }
     }
 }
+
+/// `AffM` products and `propagate` enclose, for sampled `ξ` and sampled
+/// members of the operands, the exact (f64) products.
+#[test]
+fn affine_matrices_enclose() {
+    use nalgebra::SMatrix;
+    use shieldc::tm::affine::{propagate, AGen, AffM};
+    type M = SMatrix<f64, 9, 9>;
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    let mut rnd_m =
+        |rng: &mut ChaCha8Rng, s: f64| M::from_fn(|_, _| s * rng.random_range(-1.0..1.0));
+    for _ in 0..50 {
+        let mk = |rng: &mut ChaCha8Rng, rnd_m: &mut dyn FnMut(&mut ChaCha8Rng, f64) -> M| AffM {
+            a0: rnd_m(rng, 1.0),
+            ai: core::array::from_fn(|_| rnd_m(rng, 0.1)),
+            r: rnd_m(rng, 0.01).abs(),
+        };
+        let a = mk(&mut rng, &mut rnd_m);
+        let b = mk(&mut rng, &mut rnd_m);
+        let c = a.mul(&b);
+        let d = a.add_scaled(0.37, &b);
+        let gens: Vec<AGen> = (0..5)
+            .map(|_| AGen {
+                g: core::array::from_fn(|_| rng.random_range(-1.0..1.0)),
+                gx: rnd_m(&mut rng, 0.2),
+            })
+            .collect();
+        let (pg, res) = propagate(&gens, &a);
+        for _ in 0..20 {
+            let xi: [f64; 9] = core::array::from_fn(|_| rng.random_range(-1.0..=1.0));
+            let eval = |m: &AffM| {
+                let mut s = m.a0;
+                for i in 0..9 {
+                    s += m.ai[i] * xi[i];
+                }
+                s
+            };
+            // Members: value at ξ plus a perturbation within r.
+            let pa = eval(&a) + M::from_fn(|i, j| a.r[(i, j)] * rng.random_range(-1.0..=1.0));
+            let pb = eval(&b) + M::from_fn(|i, j| b.r[(i, j)] * rng.random_range(-1.0..=1.0));
+            for (name, m, truth) in [("mul", &c, pa * pb), ("add", &d, pa + pb * 0.37)] {
+                let v = eval(m);
+                for i in 0..9 {
+                    for j in 0..9 {
+                        let e = (truth[(i, j)] - v[(i, j)]).abs();
+                        assert!(
+                            e <= m.r[(i, j)] + 1e-12,
+                            "{name} ({i},{j}): {e} > {}",
+                            m.r[(i, j)]
+                        );
+                    }
+                }
+            }
+            // propagate: pa (g + G ξ) = new_g + new_G ξ + (residual, summed).
+            let xv = nalgebra::SVector::<f64, 9>::from_column_slice(&xi);
+            let mut err = [0.0f64; 9];
+            for (g0, g1) in gens.iter().zip(pg.iter()) {
+                let z = nalgebra::SVector::<f64, 9>::from_column_slice(&g0.g) + g0.gx * xv;
+                let truth = pa * z;
+                let v = nalgebra::SVector::<f64, 9>::from_column_slice(&g1.g) + g1.gx * xv;
+                for i in 0..9 {
+                    err[i] += (truth[i] - v[i]).abs();
+                }
+            }
+            for i in 0..9 {
+                assert!(
+                    err[i] <= res[i] + 1e-12,
+                    "propagate {i}: {} > {}",
+                    err[i],
+                    res[i]
+                );
+            }
+        }
+    }
+}

@@ -11,7 +11,7 @@
 //!
 //! Two initial boxes: the full thesis guard (the engine does not verify it;
 //! its partial tubes, up to where it stopped, must still be sound) and the
-//! guard scaled by 0.25 (every one of the 49 flights verifies), where the
+//! guard scaled by 0.5 (the largest scale at which all 49 flights verify), where the
 //! whole flight and the final guard are checked.
 //!
 //! Setting `TM_TEST_SHRINK=0.02` shrinks every tube box about its centre by
@@ -208,18 +208,18 @@ fn tm_tubes_contain_sampled_flights_full_guard() {
 }
 
 #[test]
-fn tm_tubes_contain_sampled_flights_quarter_guard() {
+fn tm_tubes_contain_sampled_flights_half_guard() {
     let spec = spec();
     for (k, d) in DS.iter().enumerate() {
         let mut prob = flight_problem(&spec, *d);
-        prob.guard = prob.guard.map(|g| 0.25 * g);
+        prob.guard = prob.guard.map(|g| 0.5 * g);
         let (bad, n, status) = check_flight(
             &prob,
             &prob.guard.clone(),
             spec.grid.altitude,
             200 + k as u64,
         );
-        eprintln!("0.25 guard d={d:?}: {status:?}, {bad}/{n} samples outside or not in Grd at t*");
+        eprintln!("0.5 guard d={d:?}: {status:?}, {bad}/{n} samples outside or not in Grd at t*");
         assert!(n >= 1000);
         assert_eq!(status, Status::Verified, "d={d:?}");
         assert_eq!(bad, 0, "d={d:?}: {bad} of {n} samples leave the tube");

@@ -95,8 +95,8 @@ pub struct TmConfig {
 impl Default for TmConfig {
     fn default() -> Self {
         TmConfig {
-            step: 0.02,
-            max_generators: 135,
+            step: 0.01,
+            max_generators: 270,
             dyson_terms: 4,
             tm_jacobian: true,
             affine_errors: true,
