@@ -4,6 +4,8 @@
 //! result's enclosure (polynomial value + remainder, with a 1e-12 slack for
 //! the f64 evaluation of the test itself).
 
+#![allow(clippy::needless_range_loop)] // parallel arrays indexed by component
+
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use shieldc::interval::Iv;

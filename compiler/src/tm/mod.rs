@@ -33,23 +33,29 @@
 //!    model-based verified integrators: long-term stabilization by
 //!    preconditioning*, IJDEA 10(4), 2005, §2).
 //! 2. **Errors, first order**: for `z ∈ Z_k`, by the mean-value theorem
-//!    `φ_h(P_k(ξ) + z) = φ_h(P_k(ξ)) + M z` with `M ∈ [M]`, the interval
-//!    flow Jacobian over the box `B ⊇ range(P_k) + box(Z_k)` (which contains
-//!    every segment `P_k(ξ) + s z`, `s ∈ [0,1]`), computed exactly as in
-//!    `reach` (a-priori Picard box, interval Jacobian, Dyson series with the
-//!    Grönwall tail; Lohner 1987). So
-//!    `E_{k+1} ⊆ p(ξ, 1) + W + mid[M] Z_k ⊕ box(rad[M] |Z_k|)`,
-//!    and `Z_{k+1} = mid[M] Z_k ⊕ box(rad[M]|Z_k|) ⊕ box(W - mid W)`, with
-//!    Girard's order reduction. This is the "remainder as linear noise
-//!    symbols" variant of Taylor models (cf. the symbolic remainders of
-//!    X. Chen & S. Sankaranarayanan, *Decomposed reachability analysis for
-//!    nonlinear systems*, RTSS 2016): the polynomial part carries the whole
-//!    initial box through the nonlinear flow to second order, the zonotope
-//!    only the small errors, so the first-order wrapping of `[M]` acts on
-//!    errors and not on the guard box.
+//!    `φ_h(P_k(ξ) + z) = φ_h(P_k(ξ)) + M̃ z`, `M̃` the mean of `Dφ_h` on the
+//!    segment `P_k(ξ) + s z`, `s ∈ [0,1]` (Lohner 1987). Every solution from
+//!    that segment stays in `x(ξ, τ) + [Y]|z|` with `|Y - I| ≤ exp(hA) - I`
+//!    entrywise, `A = |J|` over the a-priori box of `B ⊇ range(P_k) +
+//!    box(Z_k)` (as in `reach`). `D_e F` is evaluated on that Taylor model
+//!    (`Dual<Tm>`), kept affine in `ξ` with an interval rest (entrywise the
+//!    tighter of that and the interval Jacobian over the a-priori box), and
+//!    the Dyson series with the Grönwall tail is summed in the affine-matrix
+//!    arithmetic of [`affine`], giving `M̃ ∈ M₀ + Σ ξ_i M_i ± R` for each
+//!    `ξ`. The error zonotope has generators affine in `ξ` and is mapped
+//!    exactly to first order in `ξ`; the rest is boxed, the fresh remainder
+//!    `W(τ=1)` joins as a box, and Girard's order reduction bounds the
+//!    generator count. This is the "remainder as linear noise symbols"
+//!    variant of Taylor models (cf. the symbolic remainders of X. Chen &
+//!    S. Sankaranarayanan, *Decomposed reachability analysis for nonlinear
+//!    systems*, RTSS 2016), with the noise symbols' coefficients affine in
+//!    the initial variables: the polynomial part carries the whole initial
+//!    box through the nonlinear flow to second order, the zonotope only the
+//!    errors, and only the non-affine part of the Jacobian's variation is
+//!    wrapped.
 //!
-//! The tube over a step is `x_ref([t_k, t_k+h]) + (range(p + W) ⊕ [Y] Z_k)`
-//! with `[Y] = I ± (exp(h|J|) - I)` bounding the flow Jacobian over the step.
+//! The tube over a step is `x_ref([t_k, t_k+h]) + (range(p + W) ⊕ [Y] Z_k)`,
+//! intersected with the a-priori box.
 //! The flight ends at the first step end `t* ≥ T(d)` at which
 //! `range(P) + box(Z)` fits in the guard half-widths, as in `reach`.
 
