@@ -21,4 +21,5 @@ pub mod scalar;
 pub mod spec;
 pub mod symmetry;
 pub mod table;
+pub mod tm;
 pub mod verify;

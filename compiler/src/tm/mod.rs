@@ -1,0 +1,586 @@
+//! A higher-order (Taylor-model) validated reach engine, with the contract
+//! of [`crate::reach::tube`].
+//!
+//! # Method
+//!
+//! As in `reach`, we integrate the deviation `e = x - x_ref(t)`,
+//! `e' = F(t, e)`, `F(t, 0) = 0`. The initial set is
+//! `e₀ = diag(guard) ξ`, `ξ ∈ [-1, 1]^9`. At each step end `t_k` the set of
+//! deviations is enclosed as
+//!
+//! ```text
+//! E_k ⊆ { P_k(ξ) + z : ξ ∈ [-1,1]^9, z ∈ Z_k }
+//! ```
+//!
+//! with `P_k` a polynomial of degree ≤ 2 in `ξ` with double coefficients and
+//! `Z_k` a zero-centred zonotope holding every error committed so far
+//! (truncation, Lagrange remainders, rounding). One step `[t_k, t_k + h]`:
+//!
+//! 1. **Taylor-model Picard iteration** for the flow from the polynomial
+//!    part: with `t = t_k + h τ`, the Picard operator
+//!    `Φ(x)(ξ, τ) = P_k(ξ) + h ∫_0^τ F(t_k + h σ, x(ξ, σ)) dσ` is evaluated in
+//!    Taylor-model arithmetic ([`poly::Tm`], variables `ξ` and `τ`), the
+//!    reference and feed-forward being themselves Taylor models in `τ`
+//!    (`model::feed_forward` run on `Tm`, so `F` is the model's own code). A
+//!    polynomial `p` is obtained by iterating `Φ` on polynomials, then a
+//!    remainder interval vector `W` is sought with `Φ(p + W) ⊆ p + W`. By
+//!    Schauder's fixed-point theorem (the Picard operator is compact on the
+//!    convex set `p + W` of continuous functions) the solution from `P_k(ξ)`
+//!    lies in `p + W` for all `ξ` and `τ ∈ [0, 1]` (K. Makino & M. Berz,
+//!    *Verified integration of ODEs and flows using differential algebraic
+//!    methods on high-order Taylor models*, Reliable Computing 4, 1998,
+//!    Thm. 1; Makino & Berz, *Suppression of the wrapping effect by Taylor
+//!    model-based verified integrators: long-term stabilization by
+//!    preconditioning*, IJDEA 10(4), 2005, §2).
+//! 2. **Errors, first order**: for `z ∈ Z_k`, by the mean-value theorem
+//!    `φ_h(P_k(ξ) + z) = φ_h(P_k(ξ)) + M̃ z`, `M̃` the mean of `Dφ_h` on the
+//!    segment `P_k(ξ) + s z`, `s ∈ [0,1]` (Lohner 1987). Every solution from
+//!    that segment stays in `x(ξ, τ) + [Y]|z|` with `|Y - I| ≤ exp(hA) - I`
+//!    entrywise, `A = |J|` over the a-priori box of `B ⊇ range(P_k) +
+//!    box(Z_k)` (as in `reach`). `D_e F` is evaluated on that Taylor model
+//!    (`Dual<Tm>`), kept affine in `ξ` with an interval rest (entrywise the
+//!    tighter of that and the interval Jacobian over the a-priori box), and
+//!    the Dyson series with the Grönwall tail is summed in the affine-matrix
+//!    arithmetic of [`affine`], giving `M̃ ∈ M₀ + Σ ξ_i M_i ± R` for each
+//!    `ξ`. The error zonotope has generators affine in `ξ` and is mapped
+//!    exactly to first order in `ξ`; the rest is boxed, the fresh remainder
+//!    `W(τ=1)` joins as a box, and Girard's order reduction bounds the
+//!    generator count. This is the "remainder as linear noise symbols"
+//!    variant of Taylor models (cf. the symbolic remainders of X. Chen &
+//!    S. Sankaranarayanan, *Decomposed reachability analysis for nonlinear
+//!    systems*, RTSS 2016), with the noise symbols' coefficients affine in
+//!    the initial variables: the polynomial part carries the whole initial
+//!    box through the nonlinear flow to second order, the zonotope only the
+//!    errors, and only the non-affine part of the Jacobian's variation is
+//!    wrapped.
+//!
+//! The tube over a step is `x_ref([t_k, t_k+h]) + (range(p + W) ⊕ [Y] Z_k)`,
+//! intersected with the a-priori box.
+//! The flight ends at the first step end `t* ≥ T(d)` at which
+//! `range(P) + box(Z)` fits in the guard half-widths, as in `reach`.
+
+// Indexed loops over parallel coefficient arrays read closest to the
+// formulas; negated comparisons (`!(x < y)`) are deliberate: they fail
+// closed on NaN.
+#![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
+
+pub mod affine;
+pub mod lohner;
+pub mod poly;
+
+use crate::flight::{Status, TubeStep, Unverified};
+use crate::interval::Iv;
+use crate::model::{self, Leg, Params, RefPoint};
+use crate::reach::{reference_over, FlightProblem, Tube};
+use crate::scalar::Dual;
+use affine::{AGen, AffM};
+use lohner::{ERR, MR, TINY};
+pub use poly::Tm;
+
+/// Tuning of the Taylor-model engine. Soundness does not depend on it.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TmConfig {
+    /// Nominal integration step (s).
+    pub step: f64,
+    /// Maximum number of generators of the error zonotope.
+    pub max_generators: usize,
+    /// Terms of the Dyson series for the error propagation.
+    pub dyson_terms: usize,
+    /// Bound the Jacobian for the error propagation on the step's Taylor
+    /// model (tighter, ~10 field evaluations) instead of only on the
+    /// a-priori box.
+    pub tm_jacobian: bool,
+    /// Propagate the errors with generators affine in `ξ` through a flow
+    /// Jacobian affine in `ξ` (`affine.rs`); needs `tm_jacobian`.
+    pub affine_errors: bool,
+    /// Absorb the error zonotope into the polynomial (shrink wrapping) when
+    /// that enlarges the domain by at most this relative amount; 0 = never.
+    pub shrink_delta_max: f64,
+}
+
+impl Default for TmConfig {
+    fn default() -> Self {
+        TmConfig {
+            step: 0.01,
+            max_generators: 270,
+            dyson_terms: 4,
+            tm_jacobian: true,
+            affine_errors: true,
+            shrink_delta_max: 0.0,
+        }
+    }
+}
+
+/// The reference and feed-forward over `t = t0 + h τ`, `τ ∈ [0, 1]`, as
+/// Taylor models in `τ`. Requires `t0 + h ≤ T` or `t0 ≥ T`.
+pub fn reference_tm(p: &Params, leg: &Leg, t0: f64, h: f64) -> RefPoint<Tm> {
+    let big_t = leg.duration;
+    let u = if t0 >= big_t {
+        Tm::constant(1.0)
+    } else {
+        let a = Iv::point(t0) / Iv::point(big_t);
+        let b = Iv::point(h) / Iv::point(big_t);
+        let mut u = Tm::tau(a.mid(), b.mid());
+        // (a - mid a) + (b - mid b) τ, τ ∈ [0, 1].
+        let rb = b - Iv::point(b.mid());
+        u.r = (a - Iv::point(a.mid())) + Iv::new(rb.lo.min(0.0), rb.hi.max(0.0));
+        u
+    };
+    let s = model::septic(u);
+    let tt = Tm::constant(big_t);
+    let mut pos = [Tm::zero(); 3];
+    let mut vel = pos;
+    let mut acc = pos;
+    let mut jerk = pos;
+    for i in 0..3 {
+        let dl = Tm::from_iv(Iv::point(leg.r1[i]) - Iv::point(leg.r0[i]));
+        pos[i] = Tm::from_iv(Iv::point(leg.r0[i])) + dl * s[0];
+        vel[i] = dl * s[1] / tt;
+        acc[i] = dl * s[2] / (tt * tt);
+        jerk[i] = dl * s[3] / (tt * tt * tt);
+    }
+    model::feed_forward(p, pos, vel, acc, jerk)
+}
+
+fn strip(x: &[Tm; 9]) -> [Tm; 9] {
+    x.map(|mut t| {
+        t.r = Iv::point(0.0);
+        t
+    })
+}
+
+fn picard(p: &Params, rf: &RefPoint<Tm>, p0: &[Tm; 9], x: &[Tm; 9], h: f64) -> [Tm; 9] {
+    let f = model::deviation_field(p, rf, x);
+    core::array::from_fn(|i| p0[i] + f[i].integrate_tau().scale_h(h))
+}
+
+impl Tm {
+    fn scale_h(self, h: f64) -> Tm {
+        crate::scalar::Scalar::scale(self, h)
+    }
+}
+
+/// Validated Taylor-model flow over one step from the polynomials `p0`
+/// (in `ξ`): returns `x` with the solution in `x` for all `(ξ, τ)`.
+pub fn tm_step(p: &Params, rf: &RefPoint<Tm>, p0: &[Tm; 9], h: f64) -> Option<[Tm; 9]> {
+    let mut x = *p0;
+    for _ in 0..(poly::KT + 2) {
+        x = strip(&picard(p, rf, p0, &x, h));
+    }
+    // Candidate remainder from one more application.
+    let y = picard(p, rf, p0, &x, h);
+    let mut w: [Iv; 9] = core::array::from_fn(|i| (y[i] - x[i]).range());
+    for _ in 0..12 {
+        if !w.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        let winf: [Iv; 9] = core::array::from_fn(|i| {
+            let m = w[i].mag();
+            w[i] + Iv::sym(0.25 * m + 1e-13)
+        });
+        let mut xw = x;
+        for i in 0..9 {
+            xw[i].r = winf[i];
+        }
+        let y = picard(p, rf, p0, &xw, h);
+        let d: [Iv; 9] = core::array::from_fn(|i| (y[i] - x[i]).range());
+        if d.iter()
+            .zip(winf.iter())
+            .all(|(a, b)| a.is_finite() && a.subset_of(*b))
+        {
+            // The solution is a fixed point of Φ, so it lies in
+            // Φ(x + winf) ⊆ x + d.
+            let mut out = x;
+            for i in 0..9 {
+                out[i].r = d[i];
+            }
+            return Some(out);
+        }
+        w = core::array::from_fn(|i| d[i].hull(winf[i]));
+    }
+    None
+}
+
+enum StepFail {
+    Retry,
+    Diverged,
+}
+
+struct StepOut {
+    step: TubeStep,
+    poly: [Tm; 9],
+    gens: Vec<AGen>,
+}
+
+fn try_step(
+    prob: &FlightProblem,
+    cfg: &TmConfig,
+    poly: &[Tm; 9],
+    gens: &[AGen],
+    hull: &[f64; 9],
+    t0: f64,
+    t1: f64,
+) -> Result<StepOut, StepFail> {
+    let p = &prob.params;
+    // Sterbenz: t1 - t0 is exact when t0 = 0 or t1 ≤ 2 t0.
+    if !(t0 == 0.0 || t1 <= 2.0 * t0) || t1 <= t0 {
+        return Err(StepFail::Diverged);
+    }
+    let h = t1 - t0;
+    let rf_tm = reference_tm(p, &prob.leg, t0, h);
+    let x = tm_step(p, &rf_tm, poly, h).ok_or(StepFail::Retry)?;
+    // Box containing the whole set at t0, for the error propagation.
+    let prange: [Iv; 9] = core::array::from_fn(|i| poly[i].range());
+    let b: [f64; 9] = core::array::from_fn(|i| (prange[i].mag() + hull[i]).next_up());
+    let rf = reference_over(p, &prob.leg, Iv::new(t0, t1));
+    let s = lohner::a_priori(p, &rf, &b, h.next_up()).ok_or(StepFail::Retry)?;
+    let jac_iv = lohner::jacobian_iv(p, &rf, &s);
+    let jac0 = MR::from_iv(&jac_iv);
+    if !jac0.is_finite() {
+        return Err(StepFail::Diverged);
+    }
+    // [Y] over the step: |Y - I| ≤ c entrywise (see lohner::flow_jacobian).
+    let n_abs = (jac0.mid.abs() + jac0.rad) * h;
+    let norm = n_abs.row_iter().map(|r| r.sum()).fold(0.0f64, f64::max);
+    if !(norm < lohner::MAX_STEP_NORM) {
+        return Err(StepFail::Retry);
+    }
+    let c = (norm.exp() - 1.0) * (1.0 + 1e-12) + TINY;
+    // |Y(s) - I| ≤ exp(s A) - I ≤ exp(h A) - I entrywise, A = |J| over the
+    // a-priori box (comparison with the positive system: the Picard
+    // iterates of Y' = J Y are dominated by those of Y' = A Y).
+    let e = exp_minus_identity(&n_abs, norm);
+    let hv = nalgebra::SVector::<f64, 9>::from_column_slice(hull);
+    let ez = e * hv;
+    let zstep: [f64; 9] =
+        core::array::from_fn(|i| (hull[i] + ez[i] * (1.0 + 1e-12)) * (1.0 + ERR) + TINY);
+    let jac: AffM = if cfg.tm_jacobian {
+        // Every solution from P(ξ) + s z (s ∈ [0,1], z ∈ Z) lies, at time
+        // t0 + hτ, in x(ξ, τ) + [Y]|z| ⊆ x(ξ, τ) + zstep: evaluate D_e F on
+        // that Taylor model (forward-mode AD over Tm): an enclosure of the
+        // Jacobian along every such solution, pointwise in ξ.
+        let rd = rf_tm.map(Dual::konst);
+        let xd: [Dual<Tm>; 9] =
+            core::array::from_fn(|i| Dual::var(x[i].add_iv(Iv::sym(zstep[i])), i));
+        let out = model::deviation_field(p, &rd, &xd);
+        if cfg.affine_errors {
+            let jt: [[Tm; 9]; 9] = core::array::from_fn(|i| out[i].d);
+            let mut a = AffM::from_tms(&jt).ok_or(StepFail::Retry)?;
+            // Entrywise, keep whichever enclosure wraps less: the affine one
+            // (wrapped part `r`) or the interval over the a-priori box (mid
+            // ± rad). Each encloses J_ij along every solution, for each ξ.
+            for i in 0..9 {
+                for j in 0..9 {
+                    if !(a.r[(i, j)] <= jac0.rad[(i, j)]) {
+                        a.a0[(i, j)] = jac0.mid[(i, j)];
+                        for v in 0..9 {
+                            a.ai[v][(i, j)] = 0.0;
+                        }
+                        a.r[(i, j)] = jac0.rad[(i, j)];
+                    }
+                }
+            }
+            a
+        } else {
+            // Ranges, intersected with the interval Jacobian over the
+            // a-priori box (both enclose D_e F along every solution).
+            let jt: [[Iv; 9]; 9] = core::array::from_fn(|i| {
+                core::array::from_fn(|j| {
+                    let a = out[i].d[j].range();
+                    let b = jac_iv[i][j];
+                    let (lo, hi) = (a.lo.max(b.lo), a.hi.min(b.hi));
+                    if a.is_finite() && lo <= hi {
+                        Iv::new(lo, hi)
+                    } else {
+                        b
+                    }
+                })
+            });
+            aff_of_mr(&MR::from_iv(&jt))
+        }
+    } else {
+        aff_of_mr(&jac0)
+    };
+    let m = affine::flow(&jac, h, cfg.dyson_terms, c).ok_or(StepFail::Retry)?;
+    // Tube over the step.
+    let xr = [
+        rf.pos[0],
+        rf.pos[1],
+        rf.pos[2],
+        rf.vel[0],
+        rf.vel[1],
+        rf.vel[2],
+        rf.phi_d,
+        rf.theta_d,
+        Iv::point(0.0),
+    ];
+    let mut lo = [0.0; 9];
+    let mut hi = [0.0; 9];
+    for i in 0..9 {
+        let dev = x[i].range() + Iv::sym(zstep[i]);
+        // Both `dev` and the a-priori box `s` enclose the deviation.
+        let dev = Iv::new(dev.lo.max(s[i].lo), dev.hi.min(s[i].hi));
+        let v = xr[i] + dev;
+        lo[i] = v.lo;
+        hi[i] = v.hi;
+    }
+    if !lo.iter().chain(hi.iter()).all(|v| v.is_finite()) {
+        return Err(StepFail::Diverged);
+    }
+    // Step end: polynomial part and fresh remainder.
+    let mut new_poly = [Tm::zero(); 9];
+    let mut fresh = [0.0f64; 9];
+    for i in 0..9 {
+        let xe = x[i].at_tau_one();
+        let mut q = xe;
+        q.r = Iv::point(0.0);
+        let mid = xe.r.mid();
+        let c0 = q.coef(0, 0);
+        let nc0 = c0 + mid;
+        q.set_coef(0, 0, nc0);
+        // Exact c0 + r - nc0 ⊆ (c0 - nc0) + r.
+        let rest = (Iv::point(c0) - Iv::point(nc0)) + xe.r;
+        if !rest.is_finite() || !q.is_finite() {
+            return Err(StepFail::Diverged);
+        }
+        new_poly[i] = q;
+        fresh[i] = rest.mag().next_up();
+    }
+    // Error zonotope: M(ξ) Z (affine part kept, rest boxed) plus the fresh box.
+    let (mut new_gens, res) = affine::propagate(gens, &m);
+    for i in 0..9 {
+        let r = (res[i] + fresh[i]) * (1.0 + ERR) + TINY;
+        if r > 0.0 {
+            new_gens.push(AGen::axis(i, r));
+        }
+    }
+    Ok(StepOut {
+        step: TubeStep { t0, t1, lo, hi },
+        poly: new_poly,
+        gens: new_gens,
+    })
+}
+
+/// Entrywise upper bound of `exp(A) - I` for a non-negative matrix `A` with
+/// `‖A‖∞ ≤ norm < 1`: `Σ_{k=1}^{6} A^k/k!` (non-negative terms, computed with
+/// relative error ≤ γ_60 < 1e-12) plus, in every entry, the tail
+/// `Σ_{k≥7} norm^k/k! ≤ 2 norm^7/7!` (entries of `A^k` are at most
+/// `‖A‖∞^k`).
+fn exp_minus_identity(a: &lohner::M9, norm: f64) -> lohner::M9 {
+    let mut term = *a;
+    let mut sum = *a;
+    for k in 2..=6 {
+        term = term * a / k as f64;
+        sum += term;
+    }
+    let tail = 2.0 * norm.powi(7) / 5040.0;
+    sum.map(|x| (x * (1.0 + 1e-12) + tail) * (1.0 + 1e-12) + TINY)
+}
+
+fn aff_of_mr(m: &MR) -> AffM {
+    AffM {
+        a0: m.mid,
+        ai: [lohner::M9::zeros(); 9],
+        r: m.rad,
+    }
+}
+
+/// Deviation box at a step end: `range(P) + box(Z)`.
+pub fn deviation_box(poly: &[Tm; 9], hull: &[f64; 9]) -> [Iv; 9] {
+    core::array::from_fn(|i| poly[i].range() + Iv::sym(hull[i]))
+}
+
+/// Optional per-step-end observer (for diagnostics): time, polynomial
+/// range box, zonotope hull.
+pub type Observer<'a> = &'a mut dyn FnMut(f64, &[Iv; 9], &[f64; 9]);
+
+/// Computes the sound tube of one flight (same contract as `reach::tube`).
+pub fn tube(prob: &FlightProblem, cfg: &TmConfig) -> Tube {
+    tube_observed(prob, cfg, &mut |_, _, _| {})
+}
+
+/// [`tube`] with an observer called at every step end.
+pub fn tube_observed(prob: &FlightProblem, cfg: &TmConfig, obs: Observer) -> Tube {
+    let big_t = prob.leg.duration;
+    let t_limit = big_t + prob.settle_max;
+    let mut poly: [Tm; 9] = core::array::from_fn(|i| Tm::xi(i, 0.0, prob.guard[i]));
+    let mut gens: Vec<AGen> = Vec::new();
+    let mut hull = [0.0f64; 9];
+    let n_before = (big_t / cfg.step).ceil().max(1.0) as u64;
+    let h_before = big_t / n_before as f64;
+    let mut steps = Vec::new();
+    let mut max_hw = prob.guard[0].max(prob.guard[1]);
+    let done = |status, t_end, steps, max_hw| Tube {
+        status,
+        t_end,
+        steps,
+        max_half_width_xy: max_hw,
+    };
+    let mut t = 0.0f64;
+    let mut k: u64 = 0;
+    loop {
+        let t1 = if k + 1 < n_before {
+            (k + 1) as f64 * h_before
+        } else if k + 1 == n_before {
+            big_t
+        } else {
+            big_t + (k + 1 - n_before) as f64 * cfg.step
+        };
+        let mut h = t1 - t;
+        let mut fails = 0;
+        while t < t1 {
+            let t_next = if t + h >= t1 { t1 } else { t + h };
+            match try_step(prob, cfg, &poly, &gens, &hull, t, t_next) {
+                Ok(out) => {
+                    let st = out.step;
+                    let z_ok = st.lo[2] >= prob.z_band.0 && st.hi[2] <= prob.z_band.1;
+                    steps.push(st);
+                    if !z_ok {
+                        return done(
+                            Status::Unverified(Unverified::Altitude),
+                            t_next,
+                            steps,
+                            max_hw,
+                        );
+                    }
+                    poly = out.poly;
+                    gens = out.gens;
+                    affine::reduce(&mut gens, cfg.max_generators);
+                    hull = affine::hull(&gens);
+                    if cfg.shrink_delta_max > 0.0 {
+                        if let Some((np, err)) = shrink_wrap(&poly, &hull, cfg.shrink_delta_max) {
+                            poly = np;
+                            gens = (0..9).map(|i| AGen::axis(i, err[i])).collect();
+                            hull = affine::hull(&gens);
+                        }
+                    }
+                    t = t_next;
+                    h *= 2.0;
+                }
+                Err(StepFail::Retry) if fails < 8 => {
+                    fails += 1;
+                    h *= 0.5;
+                }
+                Err(_) => return done(Status::Unverified(Unverified::Diverged), t, steps, max_hw),
+            }
+        }
+        k += 1;
+        let dbox = deviation_box(&poly, &hull);
+        obs(t, &dbox, &hull);
+        if !dbox.iter().all(|x| x.is_finite()) {
+            return done(Status::Unverified(Unverified::Diverged), t, steps, max_hw);
+        }
+        max_hw = max_hw.max(dbox[0].mag()).max(dbox[1].mag());
+        if t >= big_t {
+            if dbox
+                .iter()
+                .zip(prob.guard.iter())
+                .all(|(b, g)| -*g <= b.lo && b.hi <= *g)
+            {
+                return done(Status::Verified, t, steps, max_hw);
+            }
+            if t >= t_limit {
+                return done(Status::Unverified(Unverified::NotSettled), t, steps, max_hw);
+            }
+        }
+    }
+}
+
+/// Shrink wrapping (K. Makino & M. Berz, *Suppression of the wrapping effect
+/// by Taylor model-based verified integrators: long-term stabilization by
+/// shrink wrapping*, IJDEA 10(4), 2005): absorbs the error box `[-ζ, ζ]` into
+/// the polynomial by enlarging its domain.
+///
+/// Claim: if `q ≥ 1 + δ` as computed here, then for every `ξ ∈ [-1,1]^9`
+/// and `|z| ≤ ζ` there is `η ∈ [-q, q]^9` with `P(η) = P(ξ) + z`, so
+/// `P([-1,1]^9) + [-ζ, ζ] ⊆ P̃([-1,1]^9)` with `P̃(ξ) = P(q ξ)`.
+///
+/// Proof: `P` is quadratic, so `P(ξ + w) - P(ξ) = A(ξ + w/2) w` with
+/// `A(y) = DP(y) = L + H y`. With an approximate inverse `C` of `L`, the
+/// map `T(w) = C z + (I - C A(ξ + w/2)) w` has the solutions of
+/// `A(ξ + w/2) w = z` among its fixed points when `C` is invertible (it is:
+/// `‖I - C L‖ ≤ K < 1`). For `|w|∞ ≤ δ`, `|ξ + w/2| ≤ ρ = 1 + δ/2`, so
+/// `|T(w)|∞ ≤ ‖|C| ζ‖∞ + K δ` with `K ≥ ‖|I - C L| + ρ |C| R‖∞` and
+/// `R_ij = Σ_k |∂²P_i/∂ξ_j∂ξ_k|` (an entrywise bound of `|H y|/ρ`). If
+/// `‖|C| ζ‖∞ + K δ ≤ δ`, `T` maps the box `|w| ≤ δ` into itself and by
+/// Brouwer's theorem has a fixed point `w`; `η = ξ + w`.
+///
+/// Returns `P̃` and the rounding error of its coefficients (a box to carry
+/// in the error zonotope), or `None` if `δ > delta_max`.
+pub fn shrink_wrap(poly: &[Tm; 9], zeta: &[f64; 9], delta_max: f64) -> Option<([Tm; 9], [f64; 9])> {
+    use nalgebra::SMatrix;
+    type M = SMatrix<f64, 9, 9>;
+    let mut l = M::zeros();
+    let mut r = M::zeros();
+    for i in 0..9 {
+        for j in 0..9 {
+            l[(i, j)] = poly[i].coef(1 + j, 0);
+            let mut s = 0.0;
+            for k in 0..9 {
+                let c = poly[i].coef(Tm::quad_index(j, k), 0).abs();
+                s += if k == j { 2.0 * c } else { c };
+            }
+            r[(i, j)] = s * (1.0 + ERR);
+        }
+        // The model must be in ξ only, with no remainder.
+        for m in 0..poly::NM {
+            for k in 1..=poly::KT {
+                if poly[i].coef(m, k) != 0.0 {
+                    return None;
+                }
+            }
+        }
+        if poly[i].r.lo != 0.0 || poly[i].r.hi != 0.0 {
+            return None;
+        }
+    }
+    let c = l.try_inverse()?;
+    if !c.iter().all(|x| x.is_finite()) {
+        return None;
+    }
+    let ca = c.abs();
+    // |I - C L| with the rounding of the product (γ_9 |C||L| ≤ ERR |C||L|).
+    let icl = (M::identity() - c * l).abs() + ca * l.abs() * ERR;
+    let czeta = ca * nalgebra::SVector::<f64, 9>::from_column_slice(zeta);
+    let cz = czeta.max() * (1.0 + ERR);
+    let mut delta = cz;
+    for _ in 0..20 {
+        let rho = 1.0 + 0.5 * delta;
+        let e = icl + ca * r * (rho * (1.0 + ERR));
+        let k = e.row_iter().map(|row| row.sum()).fold(0.0f64, f64::max) * (1.0 + ERR);
+        if !(k < 1.0) {
+            return None;
+        }
+        let need = (cz + k * delta) * (1.0 + ERR);
+        if need <= delta {
+            break;
+        }
+        delta = ((cz / (1.0 - k)) * (1.0 + 1e-9)).max(delta * 1.01);
+        if !(delta <= delta_max) {
+            return None;
+        }
+    }
+    // Final check with the δ found.
+    let rho = 1.0 + 0.5 * delta;
+    let e = icl + ca * r * (rho * (1.0 + ERR));
+    let k = e.row_iter().map(|row| row.sum()).fold(0.0f64, f64::max) * (1.0 + ERR);
+    if !(k < 1.0 && (cz + k * delta) * (1.0 + ERR) <= delta && delta <= delta_max) {
+        return None;
+    }
+    let q = (1.0 + delta).next_up();
+    let q2 = q * q;
+    let mut out = *poly;
+    let mut err = [0.0f64; 9];
+    for i in 0..9 {
+        let mut s = 0.0;
+        for m in 1..poly::NM {
+            let v = poly[i].coef(m, 0);
+            // q² rounds (relative u) and v q² rounds: ≤ 3u |v| q².
+            let nv = if m <= 9 { v * q } else { v * q2 };
+            out[i].set_coef(m, 0, nv);
+            s += nv.abs();
+        }
+        err[i] = s * 1e-15 + TINY;
+    }
+    Some((out, err))
+}
