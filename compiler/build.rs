@@ -21,6 +21,10 @@ const TABLE_SOURCES: &[&str] = &[
     "spec.rs",
     "symmetry.rs",
     "table.rs",
+    "tm/affine.rs",
+    "tm/lohner.rs",
+    "tm/mod.rs",
+    "tm/poly.rs",
 ];
 
 fn main() {

@@ -8,7 +8,6 @@
 
 use crate::compile::{self, CompileConfig};
 use crate::model;
-use crate::reach;
 use crate::spec::ShieldSpec;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -138,7 +137,7 @@ pub fn run(
         .map(|d| {
             let prob = compile::flight_problem(spec, d);
             let t0 = Instant::now();
-            let tube = reach::tube(&prob, &cfg.reach);
+            let tube = compile::tube(&prob, cfg);
             let micros = t0.elapsed().as_secs_f64() * 1e6;
             let dev = tightness_samples
                 .map(|n| sample_deviation(spec, d, tube.t_end, n, 7 + (d[0] * 131 + d[1]) as u64));

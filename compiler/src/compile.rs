@@ -19,12 +19,32 @@ use crate::model::{Leg, Params};
 use crate::reach::{self, FlightProblem, ReachConfig};
 use crate::spec::ShieldSpec;
 use crate::symmetry;
+use crate::tm::{self, TmConfig};
 use rayon::prelude::*;
+
+/// Which sound reach engine computes the tubes. Every engine's verified
+/// tube is a proof on its own, so mixing them per flight is sound.
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum,
+)]
+pub enum Engine {
+    /// First-order Lohner with zonotopes (`reach`): milliseconds per tube;
+    /// proves guard boxes up to about 7% of MODEL.md's.
+    Lohner,
+    /// Taylor models (`tm`): about 80 times slower; proves up to half of
+    /// MODEL.md's guard box.
+    Taylor,
+    /// Lohner first; Taylor models only for the flights Lohner leaves
+    /// unverified.
+    Auto,
+}
 
 /// Compiler tuning; soundness does not depend on it.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CompileConfig {
+    pub engine: Engine,
     pub reach: ReachConfig,
+    pub tm: TmConfig,
     /// Longest footprint window (s).
     pub max_window: f64,
     /// Compute one tube per mirror class and mirror it (exact; see
@@ -35,7 +55,9 @@ pub struct CompileConfig {
 impl Default for CompileConfig {
     fn default() -> Self {
         CompileConfig {
+            engine: Engine::Auto,
             reach: ReachConfig::default(),
+            tm: TmConfig::default(),
             max_window: 0.25,
             symmetry: true,
         }
@@ -93,6 +115,48 @@ pub fn flight_problem(spec: &ShieldSpec, d: [i32; 2]) -> FlightProblem {
     }
 }
 
+/// Stack for the Taylor-model engine, whose dense models (a `Dual<Tm>`
+/// Jacobian is 10 × 220 coefficients per entry) overflow the 2 MiB default
+/// of spawned threads; only the pages touched are committed.
+const TM_STACK: usize = 256 << 20;
+
+/// `tm::tube` on a thread of its own with [`TM_STACK`] bytes of stack, so
+/// that any caller's thread (rayon workers, test threads, the learner's
+/// online shield) can use the engine. A tube takes seconds; the spawn costs
+/// microseconds. If no such thread can be had, the Lohner engine's tube is
+/// returned instead (as sound, possibly unverified).
+fn tm_tube(prob: &FlightProblem, cfg: &CompileConfig) -> reach::Tube {
+    std::thread::scope(|s| {
+        std::thread::Builder::new()
+            .name("tm-tube".into())
+            .stack_size(TM_STACK)
+            .spawn_scoped(s, || tm::tube(prob, &cfg.tm))
+            .ok()
+            .and_then(|h| h.join().ok())
+    })
+    .unwrap_or_else(|| reach::tube(prob, &cfg.reach))
+}
+
+/// The tube of one flight by the configured engine.
+pub fn tube(prob: &FlightProblem, cfg: &CompileConfig) -> reach::Tube {
+    match cfg.engine {
+        Engine::Lohner => reach::tube(prob, &cfg.reach),
+        Engine::Taylor => tm_tube(prob, cfg),
+        Engine::Auto => {
+            let first = reach::tube(prob, &cfg.reach);
+            if first.status == crate::flight::Status::Verified {
+                return first;
+            }
+            let second = tm_tube(prob, cfg);
+            if second.status == crate::flight::Status::Verified {
+                second
+            } else {
+                first
+            }
+        }
+    }
+}
+
 /// Computes one flight: tube and footprint.
 pub fn compile_flight(spec: &ShieldSpec, cfg: &CompileConfig, d: [i32; 2]) -> Flight {
     let (c, mirror) = if cfg.symmetry {
@@ -100,7 +164,7 @@ pub fn compile_flight(spec: &ShieldSpec, cfg: &CompileConfig, d: [i32; 2]) -> Fl
     } else {
         (d, symmetry::Mirror::NONE)
     };
-    let tube = reach::tube(&flight_problem(spec, c), &cfg.reach);
+    let tube = tube(&flight_problem(spec, c), cfg);
     assemble(spec, cfg, d, mirror, &tube)
 }
 
@@ -160,7 +224,7 @@ pub fn compile_flights(
     let tubes: Vec<reach::Tube> = canon
         .par_iter()
         .map(|&c| {
-            let t = reach::tube(&flight_problem(spec, c), &cfg.reach);
+            let t = tube(&flight_problem(spec, c), cfg);
             // One tube stands for up to four flights.
             for _ in 0..(1 + (c[0] > 0) as u32) * (1 + (c[1] > 0) as u32) {
                 progress();

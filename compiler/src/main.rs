@@ -8,7 +8,7 @@
 use clap::{Parser, Subcommand};
 use forshield_runtime::{Obs, Phase, TableFile, Tank};
 use indicatif::{ProgressBar, ProgressStyle};
-use shieldc::compile::CompileConfig;
+use shieldc::compile::{CompileConfig, Engine};
 use shieldc::{archive, bench_reach, build, inspect, provenance, query, spec, verify};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -64,9 +64,14 @@ enum Cmd {
         /// Worker threads (default: all cores). The output does not depend on it.
         #[arg(long)]
         threads: Option<usize>,
-        /// Reach-engine step in seconds (tuning; soundness does not depend on it).
+        /// Step of the Lohner engine in seconds (tuning; soundness does not depend on it).
         #[arg(long)]
         step: Option<f64>,
+        /// Reach engine: lohner (fast, small guard boxes), taylor (slow, up to
+        /// half of MODEL.md's guard) or auto (lohner, then taylor for the
+        /// flights lohner cannot verify). Recorded in the table's provenance.
+        #[arg(long, value_enum, default_value_t = Engine::Auto)]
+        engine: Engine,
     },
     /// Show what a table holds (read from the file).
     Inspect {
@@ -147,6 +152,9 @@ enum Cmd {
         /// longest) and extrapolate, instead of whole-spec runs.
         #[arg(long)]
         subset: Option<usize>,
+        /// Reach engine (as for `build`).
+        #[arg(long, value_enum, default_value_t = Engine::Auto)]
+        engine: Engine,
         #[arg(long)]
         json: bool,
     },
@@ -226,9 +234,13 @@ fn run(cli: Cli) -> Result<(), Fail> {
             json,
             threads,
             step,
+            engine,
         } => {
             let s = load_spec(&spec)?;
-            let mut cfg = CompileConfig::default();
+            let mut cfg = CompileConfig {
+                engine,
+                ..CompileConfig::default()
+            };
             if let Some(h) = step {
                 if !(h.is_finite() && h > 0.0 && h <= 0.1) {
                     return Err(Fail::Input(format!(
@@ -479,12 +491,16 @@ fn run(cli: Cli) -> Result<(), Fail> {
             runs,
             samples,
             subset,
+            engine,
             json,
         } => {
             let s = load_spec(&spec)?;
             let r = bench_reach::run(
                 &s,
-                &CompileConfig::default(),
+                &CompileConfig {
+                    engine,
+                    ..CompileConfig::default()
+                },
                 runs,
                 (samples > 0).then_some(samples),
                 subset,

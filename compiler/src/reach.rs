@@ -66,15 +66,15 @@ use crate::model::{self, Leg, Params, RefPoint};
 use crate::scalar::Dual;
 use nalgebra::SMatrix;
 
-type M9 = SMatrix<f64, 9, 9>;
+pub(crate) type M9 = SMatrix<f64, 9, 9>;
 
 /// Largest `h ‖|J|‖∞` accepted for a step (the series then converges fast).
-const MAX_STEP_NORM: f64 = 0.9;
+pub(crate) const MAX_STEP_NORM: f64 = 0.9;
 
 /// Relative bound on floating-point error of dot products of length ≤ 11.
-const ERR: f64 = 1e-14;
+pub(crate) const ERR: f64 = 1e-14;
 /// Absolute term covering underflow.
-const TINY: f64 = 1e-300;
+pub(crate) const TINY: f64 = 1e-300;
 
 /// Tuning of the reach engine. Soundness does not depend on these values.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -127,9 +127,9 @@ pub struct Tube {
 
 /// Midpoint–radius interval matrix.
 #[derive(Clone, Copy, Debug)]
-struct MR {
-    mid: M9,
-    rad: M9,
+pub(crate) struct MR {
+    pub(crate) mid: M9,
+    pub(crate) rad: M9,
 }
 
 impl MR {
@@ -139,7 +139,7 @@ impl MR {
             rad: M9::zeros(),
         }
     }
-    fn from_iv(a: &[[Iv; 9]; 9]) -> MR {
+    pub(crate) fn from_iv(a: &[[Iv; 9]; 9]) -> MR {
         let mut mid = M9::zeros();
         let mut rad = M9::zeros();
         for i in 0..9 {
@@ -150,7 +150,7 @@ impl MR {
         }
         MR { mid, rad }
     }
-    fn is_finite(&self) -> bool {
+    pub(crate) fn is_finite(&self) -> bool {
         self.mid
             .iter()
             .chain(self.rad.iter())
@@ -318,7 +318,7 @@ fn field_iv(p: &Params, rf: &RefPoint<Iv>, e: &[Iv; 9]) -> [Iv; 9] {
 }
 
 /// Jacobian enclosure `D_e F` over the deviation box `e`.
-fn jacobian_iv(p: &Params, rf: &RefPoint<Iv>, e: &[Iv; 9]) -> [[Iv; 9]; 9] {
+pub(crate) fn jacobian_iv(p: &Params, rf: &RefPoint<Iv>, e: &[Iv; 9]) -> [[Iv; 9]; 9] {
     let rd = rf.map(Dual::konst);
     let ed: [Dual<Iv>; 9] = core::array::from_fn(|i| Dual::var(e[i], i));
     let out = model::deviation_field(p, &rd, &ed);
@@ -407,7 +407,7 @@ fn flow_jacobian(j: &MR, h: f64, terms: usize) -> Option<MR> {
 }
 
 /// A-priori enclosure `S ⊇ B + [0,h] F(S)`; `None` if not found.
-fn a_priori(p: &Params, rf: &RefPoint<Iv>, b: &[f64; 9], h: f64) -> Option<[Iv; 9]> {
+pub(crate) fn a_priori(p: &Params, rf: &RefPoint<Iv>, b: &[f64; 9], h: f64) -> Option<[Iv; 9]> {
     let bx: [Iv; 9] = b.map(Iv::sym);
     let hh = Iv::new(0.0, h);
     let step = |s: &[Iv; 9]| -> [Iv; 9] {

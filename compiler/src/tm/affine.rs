@@ -18,7 +18,7 @@
 //!   with `|ξ_i| ≤ 1`, plus the rounding `γ_9 |A||B| ≤ ERR |A||B|` of the
 //!   double products (Higham Thm 3.5). So for each `ξ` the product encloses
 //!   the product of the two interval matrices `AffM(ξ)`, and the Dyson series
-//!   of `lohner::flow_jacobian` (Lohner 1987; Picard iteration of
+//!   of `reach::flow_jacobian` (Lohner 1987; Picard iteration of
 //!   `Y' = J(t) Y` with `J(t)` in a convex set) carries over unchanged.
 //! * Generator update: `M(ξ)(g + Gξ) = A0 g + (A0 G + [A_1 g … A_9 g]) ξ`
 //!   `+ Σ_i ξ_i A_i G ξ + E (g + G ξ)`; the last two terms are bounded by
@@ -140,7 +140,7 @@ impl AffM {
 }
 
 /// Flow Jacobian over a step: `Σ_{k<K} h^k/k! J^k + h^K/K! J^K [Y]`, with
-/// `|Y - I| ≤ c` entrywise on the step (as `lohner::flow_jacobian`, whose
+/// `|Y - I| ≤ c` entrywise on the step (as `reach::flow_jacobian`, whose
 /// caller checks `h ‖|J|‖∞ < 0.9` and computes `c`).
 pub fn flow(j: &AffM, h: f64, terms: usize, c: f64) -> Option<AffM> {
     let terms = terms.max(1);

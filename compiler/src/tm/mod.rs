@@ -239,7 +239,7 @@ fn try_step(
     if !jac0.is_finite() {
         return Err(StepFail::Diverged);
     }
-    // [Y] over the step: |Y - I| ≤ c entrywise (see lohner::flow_jacobian).
+    // [Y] over the step: |Y - I| ≤ c entrywise (see reach::flow_jacobian).
     let n_abs = (jac0.mid.abs() + jac0.rad) * h;
     let norm = n_abs.row_iter().map(|r| r.sum()).fold(0.0f64, f64::max);
     if !(norm < lohner::MAX_STEP_NORM) {
