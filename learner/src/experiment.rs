@@ -81,7 +81,7 @@ fn thesis_col(m: Method) -> Option<usize> {
         Method::Line => Some(0),
         Method::Sim => Some(1),
         Method::Fsh => Some(2),
-        Method::None => None,
+        Method::Peri | Method::Post | Method::None => None,
     }
 }
 

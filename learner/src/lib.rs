@@ -10,6 +10,7 @@ pub mod env;
 pub mod error;
 pub mod experiment;
 pub mod figures;
+pub mod peri;
 pub mod safety;
 pub mod solve;
 pub mod testing;

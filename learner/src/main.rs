@@ -57,6 +57,10 @@ enum Command {
         /// Stop after this many updates (a reproducible budget).
         #[arg(long)]
         updates: Option<u64>,
+        /// peri: recompute the tube at every query (the thesis's peri)
+        /// instead of once per displacement and run.
+        #[arg(long)]
+        no_peri_cache: bool,
     },
     /// The exact optimal safe plan and its mission time.
     Solve {
@@ -73,7 +77,7 @@ enum Command {
         /// Scenario files (default: scenarios/scenario1..5.toml).
         #[arg(long, num_args = 1..)]
         scenarios: Vec<PathBuf>,
-        #[arg(long, value_enum, num_args = 1.., default_values_t = vec![Method::Fsh, Method::Line, Method::Sim, Method::None])]
+        #[arg(long, value_enum, num_args = 1.., default_values_t = vec![Method::Fsh, Method::Peri, Method::Post, Method::Line, Method::Sim, Method::None])]
         methods: Vec<Method>,
         #[arg(long, num_args = 1.., default_values_t = vec![0u64])]
         seeds: Vec<u64>,
@@ -146,6 +150,7 @@ fn run(cli: Cli) -> Result<(), Error> {
             gamma,
             envs,
             updates,
+            no_peri_cache,
         } => {
             let world = World::load(&scenario, table.as_deref())?;
             let mut hyper = forshield_learner::train::Hyper::for_config(config, method);
@@ -173,16 +178,22 @@ fn run(cli: Cli) -> Result<(), Error> {
                 minutes,
                 target_gap,
                 progress: !quiet,
+                peri_cache: !no_peri_cache,
             };
             let result = train::train_and_write(&world, &opts, &out)?;
             println!(
-                "{}: method {} seed {}: mission time {} (optimum {}), {:.1} s training, {} unsafe trajectories; wrote {}",
+                "{}: method {} seed {}: mission time {} (optimum {}), {:.1} s training, {:.2} s verification ({} verifications, {} unsafe, {} tubes computed in {:.2} s), {} unsafe trajectories; wrote {}",
                 result.scenario,
                 result.method,
                 result.seed,
                 result.mission_time.map_or("none".into(), |t| format!("{t:.2} s")),
                 result.optimal_mission_time.map_or("none".into(), |t| format!("{t:.2} s")),
                 result.training_seconds,
+                result.verification_seconds,
+                result.total_verifications,
+                result.unsafe_verifications,
+                result.tube_computations,
+                result.tube_seconds,
                 result.unsafe_trajectories,
                 out.join("result.json").display()
             );

@@ -1,13 +1,19 @@
-//! Shield methods used during training (`fsh`, `line`, `sim`, `none`) and
-//! the ground-truth measurement of *unsafe trajectories*.
+//! Shield methods used during training (`fsh`, `peri`, `post`, `line`,
+//! `sim`, `none`) and the ground-truth measurement of *unsafe trajectories*.
 //!
-//! `fsh` asks the runtime (table lookups, sound). `line` and `sim` are the
+//! `fsh` asks the runtime (table lookups, sound). `peri` makes the same
+//! decisions with tubes computed online by the compiler's reach engine
+//! ([`crate::peri`]). `post` trains unshielded except for a cache of
+//! (state, goal) pairs found unsafe when the learned greedy policy's executed
+//! goals were verified with the sound shield (see [`crate::train`]). `line` and `sim` are the
 //! thesis's unsound online baselines: the reference segment grown by the
 //! radius, and one simulated trajectory from one random state of
 //! `Grd(cell)`. Every executed goal's actual flight is simulated from a fresh
 //! random state of `Grd(cell)` with the pinned model and checked against U;
 //! a Monte-Carlo sample per flight, so a count, not a proof.
 
+use std::collections::HashSet;
+use std::sync::{Arc, RwLock};
 use std::time::Instant;
 
 use forshield_runtime::shield::Scratch;
@@ -16,6 +22,8 @@ use serde::{Deserialize, Serialize};
 use shieldc::model::{reference, reference_state, simulate};
 
 use crate::env::State;
+use crate::error::Result;
+use crate::peri::{self, PeriEngine};
 use crate::world::World;
 
 /// RK4 step of the plant simulations (s).
@@ -28,6 +36,11 @@ pub const LINE_STEP: f64 = 0.02;
 pub enum Method {
     /// Pre-verified table lookups through the runtime (sound).
     Fsh,
+    /// fsh's decisions from tubes computed online per query (sound).
+    Peri,
+    /// Unshielded training; the greedy policy's goals are verified with the
+    /// sound shield afterwards, unsafe ones cached and masked, retrained.
+    Post,
     /// Straight segment between cell centres grown by the radius (unsound).
     Line,
     /// One simulated trajectory from one random guard state (unsound).
@@ -40,13 +53,28 @@ impl Method {
     pub fn name(self) -> &'static str {
         match self {
             Method::Fsh => "fsh",
+            Method::Peri => "peri",
+            Method::Post => "post",
             Method::Line => "line",
             Method::Sim => "sim",
             Method::None => "none",
         }
     }
 
-    pub const ALL: [Method; 4] = [Method::Fsh, Method::Line, Method::Sim, Method::None];
+    pub const ALL: [Method; 6] = [
+        Method::Fsh,
+        Method::Peri,
+        Method::Post,
+        Method::Line,
+        Method::Sim,
+        Method::None,
+    ];
+
+    /// Whether the default configuration uses the method's safe-goal mask
+    /// (the sound shields' masks, or post's cache of unsafe pairs).
+    pub fn masks(self) -> bool {
+        matches!(self, Method::Fsh | Method::Peri | Method::Post)
+    }
 }
 
 /// Verification and safety counters of a run.
@@ -68,6 +96,13 @@ pub struct Counters {
     pub mask_queries: u64,
     /// Seconds spent simulating executed flights for the unsafe count.
     pub trajectory_seconds: f64,
+    /// `peri`: tubes computed by the reach engine (every query without the
+    /// cache; once per displacement and run with it).
+    #[serde(default)]
+    pub tube_computations: u64,
+    /// `peri`: seconds of those computations (part of `verification_seconds`).
+    #[serde(default)]
+    pub tube_seconds: f64,
 }
 
 impl Counters {
@@ -80,6 +115,90 @@ impl Counters {
         self.rejected += o.rejected;
         self.mask_queries += o.mask_queries;
         self.trajectory_seconds += o.trajectory_seconds;
+        self.tube_computations += o.tube_computations;
+        self.tube_seconds += o.tube_seconds;
+    }
+}
+
+/// `post`'s cache of (state, goal) pairs the sound shield refused. The key
+/// is what safety depends on — the grid, the drone's cell, the phase (exact
+/// bits) — and the goal; the tank does not matter (U depends on the grid
+/// only), so a cached pair is unsafe whatever the tank.
+#[derive(Debug, Default)]
+pub struct PostCache {
+    set: RwLock<HashSet<PostKey>>,
+}
+
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+struct PostKey {
+    grid: Vec<u8>,
+    cell: (u32, u32),
+    phase: u64,
+    goal: (u32, u32),
+}
+
+impl PostCache {
+    fn key(world: &World, s: &State, goal: (u32, u32)) -> PostKey {
+        PostKey {
+            grid: s.grid.clone(),
+            cell: s.cell,
+            phase: s.phase(world).to_bits(),
+            goal,
+        }
+    }
+
+    pub fn contains(&self, world: &World, s: &State, goal: (u32, u32)) -> bool {
+        let key = Self::key(world, s, goal);
+        self.set.read().expect("post cache").contains(&key)
+    }
+
+    /// Adds a pair; whether it was new.
+    pub fn insert(&self, world: &World, s: &State, goal: (u32, u32)) -> bool {
+        let key = Self::key(world, s, goal);
+        self.set.write().expect("post cache").insert(key)
+    }
+
+    pub fn len(&self) -> usize {
+        self.set.read().expect("post cache").len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// `mask[g]`: goal `g` is not a cached unsafe pair from `s`.
+    pub fn mask(&self, world: &World, s: &State, mask: &mut [bool]) -> usize {
+        let set = self.set.read().expect("post cache");
+        let mut key = Self::key(world, s, (0, 0));
+        let mut n = 0;
+        for (g, m) in mask.iter_mut().enumerate() {
+            key.goal = world.cell_of(g);
+            *m = !set.contains(&key);
+            n += *m as usize;
+        }
+        n
+    }
+}
+
+/// What the environments of one run share: `peri`'s engine (and its tube
+/// cache) and `post`'s cache of unsafe pairs.
+#[derive(Clone, Debug, Default)]
+pub struct Shared {
+    pub peri: Option<Arc<PeriEngine>>,
+    pub post: Option<Arc<PostCache>>,
+}
+
+impl Shared {
+    /// For `method`; `peri_cache`: compute each displacement's tube once per
+    /// run instead of per query. Fails if `peri` has no spec to compute from.
+    pub fn new(world: &World, method: Method, peri_cache: bool) -> Result<Shared> {
+        Ok(Shared {
+            peri: match method {
+                Method::Peri => Some(Arc::new(PeriEngine::new(world, peri_cache)?)),
+                _ => None,
+            },
+            post: (method == Method::Post).then(|| Arc::new(PostCache::default())),
+        })
     }
 }
 
@@ -89,18 +208,64 @@ pub struct Checker {
     pub method: Method,
     scratch: Vec<u8>,
     pub counters: Counters,
+    shared: Shared,
 }
 
 impl Checker {
+    /// A checker with its own [`Shared`] state (for `peri`: the tube cache
+    /// on; without a table provenance `peri` refuses every goal).
     pub fn new(world: &World, method: Method) -> Checker {
+        let shared = Shared::new(world, method, true).unwrap_or_default();
+        Checker::with_shared(world, method, &shared)
+    }
+
+    pub fn with_shared(world: &World, method: Method, shared: &Shared) -> Checker {
         Checker {
             method,
             scratch: vec![0u8; world.scratch_len()],
             counters: Counters::default(),
+            shared: shared.clone(),
         }
     }
 
-    /// Whether `goal` passes this method's check from `s` (counted).
+    /// `post`'s cache (None for other methods).
+    pub fn post_cache(&self) -> Option<&Arc<PostCache>> {
+        self.shared.post.as_ref()
+    }
+
+    /// Whether training may execute `goal` from `s`: the method's check,
+    /// except for `post`, whose training is unshielded but for its cache
+    /// of pairs found unsafe (a lookup, not a verification).
+    pub fn allowed(
+        &mut self,
+        world: &World,
+        s: &State,
+        goal: (u32, u32),
+        rng: &mut impl Rng,
+    ) -> bool {
+        match (&self.shared.post, self.method) {
+            (Some(c), Method::Post) => !c.contains(world, s, goal),
+            (None, Method::Post) => true,
+            _ => self.verify(world, s, goal, rng),
+        }
+    }
+
+    /// `peri`'s decision (fail closed: no engine or a refused query is unsafe).
+    fn peri_safe(&mut self, world: &World, s: &State, goal: (u32, u32)) -> bool {
+        let Some(engine) = self.shared.peri.clone() else {
+            return false;
+        };
+        let f = engine.flight(peri::displacement(s, goal));
+        if let Some(secs) = f.computed {
+            self.counters.tube_computations += 1;
+            self.counters.tube_seconds += secs;
+        }
+        matches!(peri::verdict(world, s, &f.flight, &mut self.scratch), Ok(v) if v.is_safe())
+    }
+
+    /// Whether `goal` passes this method's check from `s` (counted). For
+    /// `post` this is the sound verification (the table's shield), and a
+    /// refused pair is added to the cache.
     pub fn verify(
         &mut self,
         world: &World,
@@ -114,6 +279,16 @@ impl Checker {
         let t0 = Instant::now();
         let safe = match self.method {
             Method::Fsh => fsh_safe(world, s, goal, &mut self.scratch),
+            Method::Peri => self.peri_safe(world, s, goal),
+            Method::Post => {
+                let safe = fsh_safe(world, s, goal, &mut self.scratch);
+                if !safe {
+                    if let Some(c) = &self.shared.post {
+                        c.insert(world, s, goal);
+                    }
+                }
+                safe
+            }
             Method::Line => !line_unsafe(world, s, goal),
             Method::Sim => !trajectory_unsafe(world, s, goal, rng),
             Method::None => true,
@@ -124,10 +299,38 @@ impl Checker {
         safe
     }
 
-    /// The runtime's safe-goal mask (fsh only; counted per goal).
+    /// The safe-goal mask: the runtime's (fsh) or peri's, counted per goal;
+    /// for `post` the goals not in its cache (lookups, not counted as
+    /// verifications); every goal for the unsound methods (not counted).
     pub fn mask(&mut self, world: &World, s: &State, mask: &mut [bool]) -> usize {
+        match self.method {
+            Method::Post => {
+                self.counters.mask_queries += 1;
+                return match &self.shared.post {
+                    Some(c) => c.mask(world, s, mask),
+                    None => {
+                        mask.fill(true);
+                        mask.len()
+                    }
+                };
+            }
+            Method::Line | Method::Sim | Method::None => {
+                mask.fill(true);
+                return mask.len();
+            }
+            Method::Fsh | Method::Peri => {}
+        }
         let t0 = Instant::now();
-        let n = fsh_mask(world, s, mask, &mut self.scratch);
+        let n = if self.method == Method::Peri {
+            let mut n = 0;
+            for g in 0..mask.len() {
+                mask[g] = self.peri_safe(world, s, world.cell_of(g));
+                n += mask[g] as usize;
+            }
+            n
+        } else {
+            fsh_mask(world, s, mask, &mut self.scratch)
+        };
         self.counters.verification_seconds += t0.elapsed().as_secs_f64();
         self.counters.mask_queries += 1;
         self.counters.total_verifications += mask.len() as u64;

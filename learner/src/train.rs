@@ -25,7 +25,7 @@ use serde::{Deserialize, Serialize};
 use crate::agent::{ActorCritic, Batch, Head, MASKED};
 use crate::env::{obs_len, observe, State};
 use crate::error::{Error, Result};
-use crate::safety::{Checker, Counters, Method};
+use crate::safety::{fsh_safe, Checker, Counters, Method, Shared};
 use crate::solve::{solve, SolveOptions};
 use crate::world::World;
 
@@ -53,7 +53,8 @@ pub struct Hyper {
     pub value_coef: f64,
     pub normalize_advantages: bool,
     pub factored: bool,
-    /// Use the runtime's `safe_goals` as an action mask (fsh only).
+    /// Use the method's safe-goal mask as an action mask (fsh, peri: the
+    /// shield's; post: its cache of unsafe pairs).
     pub mask: bool,
     pub actor_hidden: Vec<usize>,
     pub critic_hidden: Vec<usize>,
@@ -83,7 +84,7 @@ impl Hyper {
                 value_coef: 0.5,
                 normalize_advantages: true,
                 factored: false,
-                mask: method == Method::Fsh,
+                mask: method.masks(),
                 actor_hidden: vec![256, 128, 64],
                 critic_hidden: vec![128, 64],
                 penalty: 1.0,
@@ -133,6 +134,9 @@ pub struct TrainOptions {
     pub progress: bool,
     /// Overrides the configuration's hyperparameters.
     pub hyper: Option<Hyper>,
+    /// `peri`: compute each displacement's tube once per run (shared by all
+    /// environments) instead of at every query.
+    pub peri_cache: bool,
 }
 
 impl Default for TrainOptions {
@@ -146,6 +150,7 @@ impl Default for TrainOptions {
             max_updates: None,
             progress: false,
             hyper: None,
+            peri_cache: true,
         }
     }
 }
@@ -186,6 +191,30 @@ pub struct RunResult {
     pub rejected_proposals: u64,
     pub mask_queries: u64,
     pub trajectory_seconds: f64,
+    /// `peri`: tubes the reach engine computed, and their seconds (included
+    /// in `verification_seconds`).
+    #[serde(default)]
+    pub tube_computations: u64,
+    #[serde(default)]
+    pub tube_seconds: f64,
+    /// `peri`: whether tubes were cached per displacement within the run.
+    #[serde(default)]
+    pub peri_cache: bool,
+    /// Executed goals of the final greedy plan that the sound shield (the
+    /// table) refuses, for every method.
+    #[serde(default)]
+    pub greedy_unsafe_goals: u64,
+    /// `post`: greedy evaluations whose plan had a goal the sound shield
+    /// refused (each added its unsafe pairs to the cache), and the cache's
+    /// final size.
+    #[serde(default)]
+    pub post_rounds: u64,
+    #[serde(default)]
+    pub post_cached_pairs: u64,
+    /// `post`: training seconds until the first greedy plan with no unsafe
+    /// goal that extinguishes.
+    #[serde(default)]
+    pub post_seconds_to_clean: Option<f64>,
     pub episodes: u64,
     pub updates: u64,
     /// The greedy plan (goal cells).
@@ -247,7 +276,7 @@ impl Slot {
             self.mask[action]
         } else {
             let s = self.state.clone();
-            self.checker.verify(world, &s, goal, &mut self.rng)
+            self.checker.allowed(world, &s, goal, &mut self.rng)
         };
         let (reward, gamma, done) = if !safe {
             self.checker.counters.rejected += 1;
@@ -324,27 +353,48 @@ fn sample(probs: &[f32], rng: &mut impl Rng) -> usize {
     probs.iter().rposition(|&p| p > 0.0).unwrap_or(0)
 }
 
-/// Greedy rollout of the learned planner: the most probable goal; a goal the
-/// shield refuses is excluded and the planner re-plans in the same state.
+/// A greedy rollout.
+#[derive(Debug)]
+pub struct Greedy {
+    /// Mission time if it extinguished.
+    pub mission_time: Option<f64>,
+    pub plan: Vec<[u32; 2]>,
+    /// Executed goals whose simulated flight entered U.
+    pub unsafe_trajectories: u64,
+    /// Executed goals the sound shield (the table) refuses.
+    pub unsafe_goals: u64,
+    /// The rollout's checker counters (for `post`: its verifications).
+    pub counters: Counters,
+}
+
+/// Greedy rollout of the learned planner: the most probable goal allowed by
+/// the mask; a goal the method refuses is excluded and the planner re-plans
+/// in the same state. Every executed goal is also checked with the table's
+/// shield (`unsafe_goals`); for `post` that check is the method's counted
+/// verification, and refused pairs go to its cache (the rollout still flies
+/// them: it verifies what the policy would do).
 pub fn greedy(
     world: &World,
     ac: &ActorCritic,
     h: &Hyper,
     method: Method,
+    shared: &Shared,
     seed: u64,
-) -> Result<(Option<f64>, Vec<[u32; 2]>, u64)> {
+) -> Result<Greedy> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x9e37_79b9_7f4a_7c15);
-    let mut checker = Checker::new(world, method);
+    let mut checker = Checker::with_shared(world, method, shared);
+    let mut scratch = vec![0u8; world.scratch_len()];
     let mut s = State::initial(world);
     let n = world.cells();
     let mut obs = vec![0f32; obs_len(world)];
     let mut mask = vec![true; n];
     let mut rejected = vec![false; n];
     let mut plan = Vec::new();
-    let mut unsafe_count = 0;
+    let mut unsafe_trajectories = 0;
+    let mut unsafe_goals = 0;
     for _ in 0..h.max_proposals {
         if s.done() {
-            return Ok((Some(s.time), plan, unsafe_count));
+            break;
         }
         if h.mask {
             checker.mask(world, &s, &mut mask);
@@ -364,14 +414,20 @@ pub fn greedy(
             .filter(|&g| mask[g] && !rejected[g])
             .max_by(|&a, &b| p[a].total_cmp(&p[b]).then(b.cmp(&a)));
         let Some(g) = best else {
-            return Ok((None, plan, unsafe_count));
+            break;
         };
         let goal = world.cell_of(g);
-        if !h.mask && !checker.verify(world, &s, goal, &mut rng) {
+        if !h.mask && !checker.allowed(world, &s, goal, &mut rng) {
             rejected[g] = true;
             continue;
         }
-        unsafe_count += checker.record_execution(world, &s, goal, &mut rng) as u64;
+        let safe = if method == Method::Post {
+            checker.verify(world, &s, goal, &mut rng)
+        } else {
+            fsh_safe(world, &s, goal, &mut scratch)
+        };
+        unsafe_goals += !safe as u64;
+        unsafe_trajectories += checker.record_execution(world, &s, goal, &mut rng) as u64;
         s.step(world, goal);
         plan.push([goal.0, goal.1]);
         rejected.fill(false);
@@ -379,11 +435,13 @@ pub fn greedy(
             break;
         }
     }
-    Ok((
-        if s.done() { Some(s.time) } else { None },
+    Ok(Greedy {
+        mission_time: s.done().then_some(s.time),
         plan,
-        unsafe_count,
-    ))
+        unsafe_trajectories,
+        unsafe_goals,
+        counters: checker.counters,
+    })
 }
 
 /// Threads stepping the environments (`FORSHIELD_ENV_THREADS`, default:
@@ -417,6 +475,11 @@ pub fn train(world: &World, opts: &TrainOptions, checkpoint: Option<&Path>) -> R
         .clone()
         .unwrap_or_else(|| Hyper::for_config(opts.config, opts.method));
     let optimum = solve(world, &SolveOptions::default()).mission_time;
+    let shared = Shared::new(world, opts.method, opts.peri_cache)?;
+    // post's verifications happen in the greedy evaluations.
+    let mut post_counters = Counters::default();
+    let mut post_rounds = 0u64;
+    let mut post_seconds_to_clean = None;
     let started = Instant::now();
     let budget = opts.minutes * 60.0;
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
@@ -446,7 +509,7 @@ pub fn train(world: &World, opts: &TrainOptions, checkpoint: Option<&Path>) -> R
                 rng: ChaCha8Rng::seed_from_u64(
                     opts.seed.wrapping_mul(1_000_003).wrapping_add(i as u64 + 1),
                 ),
-                checker: Checker::new(world, opts.method),
+                checker: Checker::with_shared(world, opts.method, &shared),
                 mask: vec![true; n_goals],
                 proposals: 0,
                 ret: 0.0,
@@ -592,8 +655,19 @@ pub fn train(world: &World, opts: &TrainOptions, checkpoint: Option<&Path>) -> R
         )?;
         updates += 1;
         if updates % h.eval_every == 0 {
-            let (gt, _, _) = greedy(world, &ac, &h, opts.method, opts.seed)?;
+            let g = greedy(world, &ac, &h, opts.method, &shared, opts.seed)?;
             let secs = started.elapsed().as_secs_f64();
+            if opts.method == Method::Post {
+                post_counters.add(&g.counters);
+                post_rounds += (g.unsafe_goals > 0) as u64;
+                if g.unsafe_goals == 0 && g.mission_time.is_some() {
+                    post_seconds_to_clean.get_or_insert(secs);
+                }
+            }
+            // post: only a plan the sound shield passes entirely counts.
+            let gt = g
+                .mission_time
+                .filter(|_| opts.method != Method::Post || g.unsafe_goals == 0);
             last_greedy = gt;
             let mean_return = if recent_returns.is_empty() {
                 0.0
@@ -638,12 +712,17 @@ pub fn train(world: &World, opts: &TrainOptions, checkpoint: Option<&Path>) -> R
     if let Some(p) = checkpoint {
         ac.save(p)?;
     }
-    let (mission_time, greedy_plan, greedy_unsafe) =
-        greedy(world, &ac, &h, opts.method, opts.seed)?;
+    let fin = greedy(world, &ac, &h, opts.method, &shared, opts.seed)?;
     let mut counters = Counters::default();
     for s in &slots {
         counters.add(&s.checker.counters);
     }
+    if opts.method == Method::Post {
+        post_counters.add(&fin.counters);
+        counters.add(&post_counters);
+    }
+    let (mission_time, greedy_plan, greedy_unsafe) =
+        (fin.mission_time, fin.plan, fin.unsafe_trajectories);
     let hash = world.table.stored_hash();
     Ok(RunResult {
         scenario: world.name.clone(),
@@ -663,6 +742,13 @@ pub fn train(world: &World, opts: &TrainOptions, checkpoint: Option<&Path>) -> R
         rejected_proposals: counters.rejected,
         mask_queries: counters.mask_queries,
         trajectory_seconds: counters.trajectory_seconds,
+        tube_computations: counters.tube_computations,
+        tube_seconds: counters.tube_seconds,
+        peri_cache: opts.method == Method::Peri && opts.peri_cache,
+        greedy_unsafe_goals: fin.unsafe_goals,
+        post_rounds,
+        post_cached_pairs: shared.post.as_ref().map_or(0, |c| c.len() as u64),
+        post_seconds_to_clean,
         episodes,
         updates,
         greedy_plan,

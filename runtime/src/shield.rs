@@ -763,3 +763,101 @@ pub fn safe_goals(
 ) -> Result<usize, QueryError> {
     Shield::new(*table, *model).safe_goals(grid, rows, cols, obs, mask, scratch)
 }
+
+/// `Sh(o, se, g)` for a flight whose footprint windows come from outside a
+/// table: the learner's online `peri` shield, which recomputes each tube
+/// with the compiler's reach engine, calls this so that there is one
+/// implementation of the windows' semantics (epochs, geofence, unsafe
+/// states, reason order) for both.
+///
+/// `windows` are the flight's windows in time order, each `(t0, t1, cells)`
+/// with cells as `(dr, dc)` offsets from `obs.cell` (the goal is implied by
+/// the flight). The verdict is the one [`Shield::check`] gives for a table
+/// holding this flight: the first window in time order that fails decides,
+/// geofence first, then the first cell in the order given (sorted, as the
+/// table stores them) at the first unsafe epoch. A flight whose `status` is
+/// not verified is unsafe. Fail closed: a window with non-finite or negative
+/// times or `t0 > t1`, or no window at all, is treated as a diverged
+/// flight; the scratch must hold every epoch the windows reach (for an
+/// unknown phase `(epoch_span(Unknown, period, 0, t_end).1 + 1) * rows *
+/// cols` bytes), else [`QueryError::ScratchTooSmall`].
+#[allow(clippy::too_many_arguments)]
+pub fn check_windows<W, C>(
+    model: &EnvModel<'_>,
+    grid: &[u8],
+    rows: u32,
+    cols: u32,
+    obs: Obs,
+    status: FlightStatus,
+    windows: W,
+    scratch: &mut Scratch<'_>,
+) -> Result<Verdict, QueryError>
+where
+    W: IntoIterator<Item = (f64, f64, C)>,
+    C: IntoIterator<Item = (i32, i32)> + Clone,
+{
+    let rc = match (rows as usize).checked_mul(cols as usize) {
+        Some(rc) if rc > 0 && rows <= i32::MAX as u32 && cols <= i32::MAX as u32 => rc,
+        _ => return Err(QueryError::Model(EnvError::GridDims { rows, cols })),
+    };
+    if grid.len() != rc {
+        return Err(QueryError::GridLen {
+            expected: rc,
+            got: grid.len(),
+        });
+    }
+    if let Phase::Known(p) = obs.phase {
+        if !(p.is_finite() && p >= 0.0 && p < model.period()) {
+            return Err(QueryError::Phase);
+        }
+    }
+    if obs.cell.0 >= rows || obs.cell.1 >= cols {
+        return Err(QueryError::CellOutside { cell: obs.cell });
+    }
+    env::validate_grid(grid)?;
+    if !status.is_verified() {
+        return Ok(Verdict::Unsafe(Reason::Unverified { status }));
+    }
+    let diverged = Verdict::Unsafe(Reason::Unverified {
+        status: FlightStatus::Diverged,
+    });
+    let start = (obs.cell.0 as i32, obs.cell.1 as i32);
+    let period = model.period();
+    let mut prop = Prop::new(model, rows as usize, cols as usize, grid, scratch.buf);
+    let mut count = 0u32;
+    for (t0, t1, cells) in windows {
+        let w = count;
+        count = count.saturating_add(1);
+        if !(t0.is_finite() && t1.is_finite() && 0.0 <= t0 && t0 <= t1) {
+            return Ok(diverged);
+        }
+        let out = cells.clone().into_iter().any(|(dr, dc)| {
+            let (r, c) = (start.0.saturating_add(dr), start.1.saturating_add(dc));
+            r < 0 || c < 0 || r >= rows as i32 || c >= cols as i32
+        });
+        if out {
+            return Ok(Verdict::Unsafe(Reason::Geofence { window: w }));
+        }
+        let (lo, hi) = epoch_span(obs.phase, period, t0, t1);
+        prop.ensure(hi)?;
+        let end = hi.min(lo.max(prop.last));
+        for d in cells {
+            let index = cell_index(start, cols, d);
+            for n in lo..=end {
+                let code = prop.epoch(n)[index];
+                if prop.model.is_unsafe_code(code) {
+                    return Ok(Verdict::Unsafe(Reason::Cell {
+                        cell: ((start.0 + d.0) as u32, (start.1 + d.1) as u32),
+                        state: CellState::from_code(code).unwrap_or(CellState::Obstacle),
+                        epoch: n,
+                        window: w,
+                    }));
+                }
+            }
+        }
+    }
+    if count == 0 {
+        return Ok(diverged);
+    }
+    Ok(Verdict::Safe)
+}

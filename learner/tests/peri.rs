@@ -1,0 +1,164 @@
+//! `peri` against `fsh`: the tubes recomputed online by the compiler's reach
+//! engine, checked by the runtime's `check_windows`, give exactly the
+//! table's verdicts (reason included) on random (map, cell, goal, phase)
+//! cases of several scenarios — a cross-check of the table. A footprint
+//! missing one cell is caught by the same comparison.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use forshield_learner::env::State;
+use forshield_learner::peri::{self, PeriEngine, PeriFlight};
+use forshield_learner::safety::{Checker, Method, Shared};
+use forshield_learner::World;
+use forshield_runtime::env::Tank;
+use forshield_runtime::{Scratch, Verdict};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn load(name: &str) -> World {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../scenarios")
+        .join(format!("{name}.toml"));
+    World::load(&p, None).expect("scenario and table load")
+}
+
+/// A random map: obstacles and burning cells rarer than the rest, so that
+/// both verdicts are common.
+fn random_state(w: &World, rng: &mut impl Rng) -> State {
+    let grid: Vec<u8> = (0..w.cells())
+        .map(|_| match rng.random_range(0..20) {
+            0 => 7,
+            1 => rng.random_range(1..=4),
+            2..=3 => 8,
+            4..=6 => 6,
+            _ => 5,
+        })
+        .collect();
+    let phase = rng.random_range(0.0..w.period);
+    State {
+        grid,
+        cell: w.cell_of(rng.random_range(0..w.cells())),
+        tank: if rng.random() {
+            Tank::Full
+        } else {
+            Tank::Empty
+        },
+        time: phase,
+        epoch: 0,
+        steps: 0,
+    }
+}
+
+fn table_verdict(w: &World, s: &State, goal: (u32, u32), scratch: &mut [u8]) -> Verdict {
+    w.shield
+        .check(
+            &s.grid,
+            w.rows,
+            w.cols,
+            s.obs(w),
+            goal,
+            &mut Scratch::new(scratch),
+        )
+        .expect("valid query")
+}
+
+/// The flight with the goal cell (offset `d`) removed from every window.
+fn without_goal_cell(f: &PeriFlight, d: [i32; 2]) -> PeriFlight {
+    let mut g = f.clone();
+    for w in &mut g.windows {
+        w.cells.retain(|c| *c != d);
+    }
+    g
+}
+
+#[test]
+fn peri_gives_the_tables_verdicts_on_random_cases() {
+    let mut rng = ChaCha8Rng::seed_from_u64(2024);
+    for name in ["scenario2", "scenario3", "scenario5"] {
+        let w = load(name);
+        let engine = PeriEngine::new(&w, true).expect("table has a provenance");
+        let mut scratch = vec![0u8; w.scratch_len()];
+        let mut pscratch = Vec::new();
+        let (mut safe, mut unsafe_, mut caught) = (0, 0, 0);
+        for _ in 0..3000 {
+            let s = random_state(&w, &mut rng);
+            let goal = w.cell_of(rng.random_range(0..w.cells()));
+            let d = peri::displacement(&s, goal);
+            let f = engine.flight(d).flight;
+            let want = table_verdict(&w, &s, goal, &mut scratch);
+            let got = peri::verdict(&w, &s, &f, &mut pscratch).expect("valid query");
+            assert_eq!(
+                got, want,
+                "{name}: grid {:?} cell {:?} goal {goal:?} phase {}",
+                s.grid, s.cell, s.time
+            );
+            if want.is_safe() {
+                safe += 1;
+            } else {
+                unsafe_ += 1;
+            }
+            let broken = peri::verdict(&w, &s, &without_goal_cell(&f, d), &mut pscratch).unwrap();
+            caught += (broken != want) as u32;
+        }
+        assert!(
+            safe > 300 && unsafe_ > 300,
+            "{name}: {safe} safe, {unsafe_} unsafe"
+        );
+        assert!(
+            caught > 30,
+            "{name}: a footprint without its goal cell changed only {caught} verdicts"
+        );
+    }
+}
+
+#[test]
+fn peri_masks_equal_fsh_masks() {
+    let w = load("scenario4");
+    let shared = Shared::new(&w, Method::Peri, true).unwrap();
+    let mut peri = Checker::with_shared(&w, Method::Peri, &shared);
+    let mut fsh = Checker::new(&w, Method::Fsh);
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let (mut a, mut b) = (vec![false; w.cells()], vec![false; w.cells()]);
+    for _ in 0..400 {
+        let s = random_state(&w, &mut rng);
+        let n = peri.mask(&w, &s, &mut a);
+        let m = fsh.mask(&w, &s, &mut b);
+        assert_eq!((n, &a), (m, &b), "grid {:?} cell {:?}", s.grid, s.cell);
+        let g = w.cell_of(rng.random_range(0..w.cells()));
+        assert_eq!(
+            peri.verify(&w, &s, g, &mut rng),
+            fsh.verify(&w, &s, g, &mut rng)
+        );
+    }
+    assert_eq!(
+        peri.counters.total_verifications,
+        fsh.counters.total_verifications
+    );
+    assert_eq!(
+        peri.counters.unsafe_verifications,
+        fsh.counters.unsafe_verifications
+    );
+    // With the cache, each of the 49 displacements is computed once.
+    assert_eq!(peri.counters.tube_computations, 49);
+    assert!(peri.counters.tube_seconds > 0.0);
+}
+
+#[test]
+fn uncached_peri_recomputes_every_query() {
+    let w = load("scenario1");
+    let shared = Shared::new(&w, Method::Peri, false).unwrap();
+    assert!(!shared.peri.as_ref().map(Arc::clone).unwrap().caches());
+    let mut peri = Checker::with_shared(&w, Method::Peri, &shared);
+    let mut scratch = vec![0u8; w.scratch_len()];
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let s = State::initial(&w);
+    for g in [(0, 3), (1, 2), (3, 0)] {
+        let want = table_verdict(&w, &s, g, &mut scratch).is_safe();
+        assert_eq!(peri.verify(&w, &s, g, &mut rng), want);
+    }
+    assert_eq!(peri.counters.tube_computations, 3);
+    assert_eq!(peri.counters.total_verifications, 3);
+    // (1, 2) is the obstacle of scenario 1.
+    assert_eq!(peri.counters.unsafe_verifications, 1);
+}
