@@ -75,11 +75,12 @@ pub struct Fetched {
 impl PeriEngine {
     /// The engine for the spec and tuning the world's table was built from.
     pub fn new(world: &World, cache: bool) -> Result<PeriEngine> {
-        let prov = world.provenance.as_ref().ok_or_else(|| {
-            Error::Input(
-                "peri needs the table's provenance (spec and compile tuning); this table has none"
-                    .into(),
-            )
+        // Decoded here, not when a world is loaded: test tables built in
+        // memory carry placeholder bytes, which bincode must not see.
+        let prov = shieldc::provenance::decode(world.table.provenance_bytes()).map_err(|e| {
+            Error::Input(format!(
+                "peri needs the table's provenance (spec and compile tuning): {e}"
+            ))
         })?;
         let (rows, cols) = (world.rows, world.cols);
         let n = ((2 * rows - 1) * (2 * cols - 1)) as usize;

@@ -6,14 +6,12 @@
 //! handful of scenarios at most.
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 use forshield_runtime::env::{EnvModel, Tank};
 use forshield_runtime::table::{Geometry, Table};
 use forshield_runtime::Shield;
 use shieldc::compile::{self, CompileConfig};
 use shieldc::model::{Leg, Params};
-use shieldc::provenance::Provenance;
 use shieldc::spec::{Scenario, ShieldSpec};
 
 use crate::error::{Error, Result};
@@ -39,9 +37,6 @@ pub struct World {
     pub guard: [f64; 9],
     pub z_band: (f64, f64),
     pub settle_max: f64,
-    /// What the table was built from (spec after defaults, compile tuning),
-    /// when its provenance section decodes (synthetic test tables have none).
-    pub provenance: Option<Arc<Provenance>>,
     /// `T(d)` per displacement, indexed by [`World::disp_index`].
     durations: Vec<f64>,
     /// The flight's `t_end` (verified) or `T(d) + settle_max`, same index.
@@ -133,9 +128,6 @@ impl World {
             ],
             z_band: (g.z_min, g.z_max),
             settle_max: g.settle_max,
-            provenance: shieldc::provenance::decode(table.provenance_bytes())
-                .ok()
-                .map(Arc::new),
             durations,
             horizons,
         })

@@ -167,3 +167,62 @@ fn fsh_random_walks_fly_no_unsafe_trajectory_on_the_real_table() {
     assert_eq!(shielded.counters.unsafe_trajectories, 0);
     assert!(unshielded.counters.unsafe_trajectories > 0);
 }
+
+/// `post` on a tiny map: unshielded training finds unsafe shortcuts past
+/// the obstacle; verifying the greedy plans with the sound shield caches
+/// them, and retraining ends with an optimal plan the shield passes whole.
+#[test]
+fn post_retrains_until_the_greedy_plan_is_verified() {
+    let w = tiny();
+    let opt = solve(&w, &SolveOptions::default()).mission_time.unwrap();
+    let mut h = Hyper::for_config(Config::Default, Method::Post);
+    assert!(h.mask, "post masks its cached unsafe pairs");
+    h.actor_hidden = vec![64, 64];
+    h.critic_hidden = vec![64];
+    h.max_proposals = 60;
+    h.eval_every = 5;
+    let opts = TrainOptions {
+        method: Method::Post,
+        seed: 1,
+        minutes: 0.75,
+        target_gap: 0.0,
+        hyper: Some(h.clone()),
+        ..TrainOptions::default()
+    };
+    let r = train(&w, &opts, None).unwrap();
+    eprintln!(
+        "post: {:?} vs {opt}, rounds {}, cached {}, verifications {}/{}, {} s, clean at {:?}",
+        r.mission_time,
+        r.post_rounds,
+        r.post_cached_pairs,
+        r.unsafe_verifications,
+        r.total_verifications,
+        r.training_seconds,
+        r.post_seconds_to_clean
+    );
+    assert!(r.post_rounds > 0, "some greedy plan had an unsafe goal");
+    assert!(r.post_cached_pairs > 0 && r.unsafe_verifications > 0);
+    assert_eq!(r.greedy_unsafe_goals, 0, "final plan {:?}", r.greedy_plan);
+    assert_eq!(r.greedy_unsafe_trajectories, 0);
+    let t = r.mission_time.expect("the verified plan extinguishes");
+    assert!((t - opt).abs() < 1e-9, "post {t} vs optimum {opt}");
+    // Unshielded training alone ends on a plan the shield refuses.
+    let none = train(
+        &w,
+        &TrainOptions {
+            method: Method::None,
+            target_gap: -1.0,
+            max_updates: Some(r.updates),
+            hyper: Some(Hyper { mask: false, ..h }),
+            ..opts
+        },
+        None,
+    )
+    .unwrap();
+    eprintln!("none: {:?} {:?}", none.mission_time, none.greedy_plan);
+    assert!(
+        none.greedy_unsafe_goals > 0,
+        "none's plan {:?}",
+        none.greedy_plan
+    );
+}
