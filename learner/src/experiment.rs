@@ -147,7 +147,7 @@ pub fn run(plan: &Plan) -> Result<()> {
     Ok(())
 }
 
-/// The Markdown report.
+/// The Markdown report of an experiment plan.
 pub fn report(plan: &Plan, results: &[RunResult]) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# Results\n");
@@ -159,22 +159,86 @@ pub fn report(plan: &Plan, results: &[RunResult]) -> String {
         plan.seeds,
         plan.methods.iter().map(|m| m.name()).collect::<Vec<_>>().join(", ")
     );
+    s.push_str(&tables(results));
+    s
+}
+
+/// Where [`tables`] goes in a hand-written report.
+pub const BEGIN: &str = "<!-- BEGIN GENERATED (forshield report) -->";
+pub const END: &str = "<!-- END GENERATED -->";
+
+/// Replaces the text between [`BEGIN`] and [`END`] (markers kept) with
+/// `generated`; without markers, appends both with it.
+pub fn splice(text: &str, generated: &str) -> String {
+    match (text.find(BEGIN), text.find(END)) {
+        (Some(a), Some(b)) if a < b => {
+            format!("{}{BEGIN}\n\n{generated}\n{}", &text[..a], &text[b..])
+        }
+        _ => format!("{text}\n{BEGIN}\n\n{generated}\n{END}\n"),
+    }
+}
+
+/// Mean, min and max of a sample.
+fn stats(xs: &[f64]) -> (f64, f64, f64) {
+    let n = xs.len().max(1) as f64;
+    let mean = xs.iter().sum::<f64>() / n;
+    let min = xs.iter().copied().fold(f64::INFINITY, f64::min);
+    let max = xs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    (mean, min, max)
+}
+
+fn method_order(name: &str) -> usize {
+    Method::ALL
+        .iter()
+        .position(|m| m.name() == name)
+        .unwrap_or(usize::MAX)
+}
+
+/// Per-run table, then per (scenario, method) aggregates (mean, and
+/// [min, max] over seeds when there are several) next to the thesis's
+/// Table 6.1/6.2 numbers.
+pub fn tables(results: &[RunResult]) -> String {
+    let mut results: Vec<&RunResult> = results.iter().collect();
+    results.sort_by(|a, b| {
+        (a.scenario.as_str(), method_order(&a.method), a.seed).cmp(&(
+            b.scenario.as_str(),
+            method_order(&b.method),
+            b.seed,
+        ))
+    });
+    let mut s = String::new();
     let _ = writeln!(
         s,
         "Counting: a *verification* is one (state, goal) safety decision — a single check, or one \
-entry of a safe-goal mask for `fsh` with the default config (the thesis's FSh counts its 256 \
-offline reach computations instead; our table holds one flight per displacement and is \
-built offline, see `shieldc`). *Unsafe trajectories*: executed goals whose actual flight, \
-simulated from a random state of Grd(cell), entered U. Training time is until the greedy \
-planner reached the optimum (early stop) or the budget ran out.\n"
+entry of a safe-goal mask (`fsh`, `peri` with the default config); `post` counts the sound \
+checks of its greedy plans' goals. The thesis's FSh counts its 256 offline reach computations \
+instead; our table holds one flight per displacement and is built offline, see `shieldc`. \
+*Unsafe trajectories*: executed goals whose actual flight, simulated from a random state of \
+Grd(cell), entered U (during training and evaluation). *Plan unsafe goals*: goals of the final \
+greedy plan that the sound shield refuses. Training time is until the greedy planner reached \
+the optimum (early stop) or the budget ran out.\n"
     );
-    let _ = writeln!(s, "## Mission time against the optimum\n");
-    let _ = writeln!(s, "| scenario | method | seed | greedy mission time (s) | optimum (s) | gap | training (s) | to best (s) | episodes |");
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
-    for r in results {
+    let _ = writeln!(s, "### Runs\n");
+    let _ = writeln!(s, "| scenario | method | seed | greedy mission time (s) | optimum (s) | gap | training (s) | to best (s) | verification (s) | tubes computed (s) | plan unsafe goals | episodes |");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|");
+    for r in &results {
+        let tubes = if r.method == "peri" {
+            format!(
+                "{} ({:.2}){}",
+                r.tube_computations,
+                r.tube_seconds,
+                if r.peri_cache {
+                    ", cached"
+                } else {
+                    ", per query"
+                }
+            )
+        } else {
+            "–".into()
+        };
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {:.0} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {:.0} | {} | {:.2} | {} | {} | {} |",
             r.scenario,
             r.method,
             r.seed,
@@ -185,59 +249,115 @@ planner reached the optimum (early stop) or the budget ran out.\n"
             r.gap.map_or("–".into(), |g| format!("{:+.1}%", g * 100.0)),
             r.training_seconds,
             r.seconds_to_best.map_or("–".into(), |t| format!("{t:.0}")),
+            r.verification_seconds,
+            tubes,
+            r.greedy_unsafe_goals,
             r.episodes
         );
     }
     let _ = writeln!(
         s,
-        "\n## Table 6.1/6.2 style (ours, mean over seeds; thesis in brackets)\n"
+        "\n### Table 6.1/6.2 style (ours: mean [min, max] over seeds; thesis in brackets)\n"
     );
-    let _ = writeln!(s, "| scenario | method | verification time | training time | total verifications | unsafe verifications | unsafe trajectories |");
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|");
-    let mut names: Vec<&str> = results.iter().map(|r| r.scenario.as_str()).collect();
-    names.dedup();
-    for name in names {
-        for &m in &plan.methods {
-            let rs: Vec<&RunResult> = results
-                .iter()
-                .filter(|r| r.scenario == name && r.method == m.name())
-                .collect();
-            if rs.is_empty() {
-                continue;
-            }
-            let k = rs.len() as f64;
-            let mean = |f: &dyn Fn(&RunResult) -> f64| rs.iter().map(|r| f(r)).sum::<f64>() / k;
-            let th = |row: usize| -> String {
-                match (thesis_index(name), thesis_col(m)) {
-                    (Some(i), Some(j)) => format!(" [{}]", THESIS[i][row][j].unwrap_or("–")),
-                    _ => String::new(),
-                }
-            };
-            let _ = writeln!(
-                s,
-                "| {name} | {} | {}{} | {}{} | {:.0}{} | {:.0}{} | {:.1}{} |",
-                m.name(),
-                hms(mean(&|r| r.verification_seconds)),
-                th(0),
-                hms(mean(&|r| r.training_seconds)),
-                th(1),
-                mean(&|r| r.total_verifications as f64),
-                th(2),
-                mean(&|r| r.unsafe_verifications as f64),
-                th(3),
-                mean(&|r| r.unsafe_trajectories as f64),
-                th(4)
-            );
-        }
-    }
-    let fsh_unsafe: u64 = results
+    let _ = writeln!(s, "| scenario | method | seeds | extinguished | gap to optimum | verification time | training time | total verifications | unsafe verifications | unsafe trajectories |");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
+    let mut keys: Vec<(&str, &str)> = results
         .iter()
-        .filter(|r| r.method == "fsh")
-        .map(|r| r.unsafe_trajectories)
-        .sum();
+        .map(|r| (r.scenario.as_str(), r.method.as_str()))
+        .collect();
+    keys.dedup();
+    for (name, method) in keys {
+        let rs: Vec<&&RunResult> = results
+            .iter()
+            .filter(|r| r.scenario == name && r.method == method)
+            .collect();
+        let k = rs.len();
+        let col = |f: &dyn Fn(&RunResult) -> f64| -> Vec<f64> { rs.iter().map(|r| f(r)).collect() };
+        let fmt = |xs: &[f64], show: &dyn Fn(f64) -> String| -> String {
+            let (mean, lo, hi) = stats(xs);
+            if k > 1 && hi > lo {
+                format!("{} [{}, {}]", show(mean), show(lo), show(hi))
+            } else {
+                show(mean)
+            }
+        };
+        let m = Method::ALL.iter().copied().find(|m| m.name() == method);
+        let th = |row: usize| -> String {
+            match (thesis_index(name), m.and_then(thesis_col)) {
+                (Some(i), Some(j)) => format!(" ({})", THESIS[i][row][j].unwrap_or("–")),
+                _ => String::new(),
+            }
+        };
+        let done = rs.iter().filter(|r| r.mission_time.is_some()).count();
+        let gaps: Vec<f64> = rs.iter().filter_map(|r| r.gap).collect();
+        let gap = if gaps.is_empty() {
+            "–".into()
+        } else {
+            let (mean, lo, hi) = stats(&gaps);
+            if gaps.len() > 1 && hi > lo {
+                format!(
+                    "{:+.1}% [{:+.1}%, {:+.1}%]",
+                    mean * 100.0,
+                    lo * 100.0,
+                    hi * 100.0
+                )
+            } else {
+                format!("{:+.1}%", mean * 100.0)
+            }
+        };
+        let int = |x: f64| format!("{x:.0}");
+        let _ = writeln!(
+            s,
+            "| {name} | {method} | {k} | {done}/{k} | {gap} | {}{} | {}{} | {}{} | {}{} | {}{} |",
+            fmt(&col(&|r| r.verification_seconds), &hms_frac),
+            th(0),
+            fmt(&col(&|r| r.training_seconds), &hms_frac),
+            th(1),
+            fmt(&col(&|r| r.total_verifications as f64), &int),
+            th(2),
+            fmt(&col(&|r| r.unsafe_verifications as f64), &int),
+            th(3),
+            fmt(&col(&|r| r.unsafe_trajectories as f64), &int),
+            th(4)
+        );
+    }
+    let sound: Vec<&&RunResult> = results
+        .iter()
+        .filter(|r| r.method == "fsh" || r.method == "peri")
+        .collect();
     let _ = writeln!(
         s,
-        "\nUnsafe trajectories over all `fsh` runs: {fsh_unsafe}."
+        "\nUnsafe trajectories over all {} `fsh`/`peri` runs: {}; goals of their final greedy plans the shield refuses: {}.",
+        sound.len(),
+        sound.iter().map(|r| r.unsafe_trajectories).sum::<u64>(),
+        sound.iter().map(|r| r.greedy_unsafe_goals).sum::<u64>()
     );
     s
+}
+
+/// `hh:mm:ss`, with tenths of a second below a minute.
+fn hms_frac(s: f64) -> String {
+    if s < 60.0 {
+        format!("{s:.1} s")
+    } else {
+        hms(s)
+    }
+}
+
+/// `forshield report`: the tables of existing runs spliced into `report`
+/// (between [`BEGIN`] and [`END`]), then its Figures section regenerated.
+pub fn write_report(
+    runs: &[PathBuf],
+    report: &std::path::Path,
+    scenarios_dir: &std::path::Path,
+) -> Result<usize> {
+    let results = figures::load_results(runs)?;
+    if results.is_empty() {
+        return Err(Error::Input("no result.json under the given runs".into()));
+    }
+    let old = std::fs::read_to_string(report).unwrap_or_default();
+    let text = splice(&old, &tables(&results));
+    figures::write_atomic(report, text.as_bytes())?;
+    figures::regenerate(runs, report, scenarios_dir)?;
+    Ok(results.len())
 }

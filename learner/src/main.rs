@@ -57,6 +57,23 @@ enum Command {
         /// Stop after this many updates (a reproducible budget).
         #[arg(long)]
         updates: Option<u64>,
+        /// Override the rollout length per update (n-step / GAE horizon).
+        #[arg(long)]
+        steps: Option<usize>,
+        /// Override the GAE lambda (0..=1).
+        #[arg(long)]
+        lambda: Option<f64>,
+        /// Override the actor's learning rate.
+        #[arg(long)]
+        lr_actor: Option<f64>,
+        /// Entropy coefficient reached after --entropy-decay updates (linear).
+        #[arg(long)]
+        entropy_final: Option<f64>,
+        #[arg(long, default_value_t = 0)]
+        entropy_decay: u64,
+        /// Override the shaping weight (0: none).
+        #[arg(long)]
+        shaping: Option<f64>,
         /// peri: recompute the tube at every query (the thesis's peri)
         /// instead of once per displacement and run.
         #[arg(long)]
@@ -94,6 +111,17 @@ enum Command {
         report: PathBuf,
         #[arg(long)]
         table: Option<PathBuf>,
+    },
+    /// The result tables of existing runs, spliced into the report between
+    /// its generated-section markers; then its figures.
+    Report {
+        /// Run directories (each holding `*/result.json`, or a `result.json`).
+        #[arg(long, num_args = 1.., required = true)]
+        runs: Vec<PathBuf>,
+        #[arg(long, default_value = "docs/RESULTS.md")]
+        report: PathBuf,
+        #[arg(long, default_value = "scenarios")]
+        scenarios: PathBuf,
     },
     /// SVG figures (learning curves, best plan) for existing runs, written to
     /// `figures/` next to the report; updates the report's Figures section.
@@ -151,6 +179,12 @@ fn run(cli: Cli) -> Result<(), Error> {
             envs,
             updates,
             no_peri_cache,
+            steps,
+            lambda,
+            lr_actor,
+            entropy_final,
+            entropy_decay,
+            shaping,
         } => {
             let world = World::load(&scenario, table.as_deref())?;
             let mut hyper = forshield_learner::train::Hyper::for_config(config, method);
@@ -168,6 +202,31 @@ fn run(cli: Cli) -> Result<(), Error> {
                     return Err(Error::Input("--envs must be positive".into()));
                 }
                 hyper.n_envs = n;
+            }
+            if let Some(n) = steps {
+                if n == 0 {
+                    return Err(Error::Input("--steps must be positive".into()));
+                }
+                hyper.n_steps = n;
+            }
+            if let Some(l) = lambda {
+                if !(0.0..=1.0).contains(&l) {
+                    return Err(Error::Input("--lambda must be in [0, 1]".into()));
+                }
+                hyper.lambda = l;
+            }
+            if let Some(lr) = lr_actor {
+                if !(lr > 0.0 && lr.is_finite()) {
+                    return Err(Error::Input("--lr-actor must be positive".into()));
+                }
+                hyper.lr_actor = lr;
+            }
+            if entropy_final.is_some() {
+                hyper.entropy_final = entropy_final;
+                hyper.entropy_decay_updates = entropy_decay;
+            }
+            if let Some(w) = shaping {
+                hyper.shaping = w;
             }
             let opts = TrainOptions {
                 hyper: Some(hyper),
@@ -227,6 +286,15 @@ fn run(cli: Cli) -> Result<(), Error> {
                 table,
             };
             experiment::run(&plan)
+        }
+        Command::Report {
+            runs,
+            report,
+            scenarios,
+        } => {
+            let n = experiment::write_report(&runs, &report, &scenarios)?;
+            eprintln!("{}: tables of {n} runs and their figures", report.display());
+            Ok(())
         }
         Command::Figures {
             runs,

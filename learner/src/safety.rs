@@ -71,7 +71,7 @@ impl Method {
     ];
 
     /// Whether the default configuration uses the method's safe-goal mask
-    /// (the sound shields' masks, or post's cache of unsafe pairs).
+    /// (the sound shields', or `post`'s cache of unsafe pairs).
     pub fn masks(self) -> bool {
         matches!(self, Method::Fsh | Method::Peri | Method::Post)
     }
@@ -121,9 +121,12 @@ impl Counters {
 }
 
 /// `post`'s cache of (state, goal) pairs the sound shield refused. The key
-/// is what safety depends on — the grid, the drone's cell, the phase (exact
-/// bits) — and the goal; the tank does not matter (U depends on the grid
-/// only), so a cached pair is unsafe whatever the tank.
+/// is the grid, the drone's cell and the goal; not the phase (which is
+/// continuous, so exact keys would rarely recur) nor the tank (safety does
+/// not depend on it). The cache only masks training and greedy proposals —
+/// it is not what makes `post` sound: the final greedy plan is verified goal
+/// by goal in its exact states. A pair refused at one phase is thereby also
+/// masked at others, where it might have been safe.
 #[derive(Debug, Default)]
 pub struct PostCache {
     set: RwLock<HashSet<PostKey>>,
@@ -133,16 +136,14 @@ pub struct PostCache {
 struct PostKey {
     grid: Vec<u8>,
     cell: (u32, u32),
-    phase: u64,
     goal: (u32, u32),
 }
 
 impl PostCache {
-    fn key(world: &World, s: &State, goal: (u32, u32)) -> PostKey {
+    fn key(_world: &World, s: &State, goal: (u32, u32)) -> PostKey {
         PostKey {
             grid: s.grid.clone(),
             cell: s.cell,
-            phase: s.phase(world).to_bits(),
             goal,
         }
     }
@@ -297,6 +298,26 @@ impl Checker {
         self.counters.total_verifications += 1;
         self.counters.unsafe_verifications += (!safe) as u64;
         safe
+    }
+
+    /// `post`: verifies every goal from `s` with the sound shield (counted,
+    /// as a mask) and caches the refused ones; returns how many were new.
+    pub fn post_verify_all(&mut self, world: &World, s: &State) -> usize {
+        let Some(cache) = self.shared.post.clone() else {
+            return 0;
+        };
+        let mut mask = vec![false; world.cells()];
+        let t0 = Instant::now();
+        let n = fsh_mask(world, s, &mut mask, &mut self.scratch);
+        self.counters.verification_seconds += t0.elapsed().as_secs_f64();
+        self.counters.mask_queries += 1;
+        self.counters.total_verifications += mask.len() as u64;
+        self.counters.unsafe_verifications += (mask.len() - n) as u64;
+        mask.iter()
+            .enumerate()
+            .filter(|(_, &m)| !m)
+            .filter(|(g, _)| cache.insert(world, s, world.cell_of(*g)))
+            .count()
     }
 
     /// The safe-goal mask: the runtime's (fsh) or peri's, counted per goal;

@@ -50,6 +50,12 @@ pub struct Hyper {
     pub lr_actor: f64,
     pub lr_critic: f64,
     pub entropy: f64,
+    /// Entropy coefficient reached linearly after `entropy_decay_updates`
+    /// updates (None: constant `entropy`).
+    #[serde(default)]
+    pub entropy_final: Option<f64>,
+    #[serde(default)]
+    pub entropy_decay_updates: u64,
     pub value_coef: f64,
     pub normalize_advantages: bool,
     pub factored: bool,
@@ -71,6 +77,18 @@ pub struct Hyper {
 }
 
 impl Hyper {
+    /// The entropy coefficient of update `u` (0-based).
+    pub fn entropy_at(&self, u: u64) -> f64 {
+        match self.entropy_final {
+            Some(f) if self.entropy_decay_updates > 0 => {
+                let x = (u as f64 / self.entropy_decay_updates as f64).min(1.0);
+                self.entropy + (f - self.entropy) * x
+            }
+            Some(f) => f,
+            None => self.entropy,
+        }
+    }
+
     pub fn for_config(config: Config, method: Method) -> Hyper {
         match config {
             Config::Default => Hyper {
@@ -81,6 +99,8 @@ impl Hyper {
                 lr_actor: 5e-4,
                 lr_critic: 1e-3,
                 entropy: 0.05,
+                entropy_final: None,
+                entropy_decay_updates: 0,
                 value_coef: 0.5,
                 normalize_advantages: true,
                 factored: false,
@@ -102,6 +122,8 @@ impl Hyper {
                 lr_actor: 1e-4,
                 lr_critic: 1e-3,
                 entropy: 0.0,
+                entropy_final: None,
+                entropy_decay_updates: 0,
                 value_coef: 1.0,
                 normalize_advantages: false,
                 factored: true,
@@ -371,8 +393,9 @@ pub struct Greedy {
 /// the mask; a goal the method refuses is excluded and the planner re-plans
 /// in the same state. Every executed goal is also checked with the table's
 /// shield (`unsafe_goals`); for `post` that check is the method's counted
-/// verification, and refused pairs go to its cache (the rollout still flies
-/// them: it verifies what the policy would do).
+/// verification, and every goal of every state the plan passes is verified
+/// too, the refused ones going to the cache (the rollout still flies a
+/// refused goal: it verifies what the policy would do).
 pub fn greedy(
     world: &World,
     ac: &ActorCritic,
@@ -422,6 +445,9 @@ pub fn greedy(
             continue;
         }
         let safe = if method == Method::Post {
+            // Cache every refused goal of the states the plan passes, not
+            // only the policy's: the next greedy plan would try another one.
+            checker.post_verify_all(world, &s);
             checker.verify(world, &s, goal, &mut rng)
         } else {
             fsh_safe(world, &s, goal, &mut scratch)
@@ -650,7 +676,7 @@ pub fn train(world: &World, opts: &TrainOptions, checkpoint: Option<&Path>) -> R
                 advantages: &adv,
                 returns: &ret,
             },
-            h.entropy,
+            h.entropy_at(updates),
             h.value_coef,
         )?;
         updates += 1;
