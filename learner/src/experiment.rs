@@ -168,13 +168,20 @@ pub const BEGIN: &str = "<!-- BEGIN GENERATED (forshield report) -->";
 pub const END: &str = "<!-- END GENERATED -->";
 
 /// Replaces the text between [`BEGIN`] and [`END`] (markers kept) with
-/// `generated`; without markers, appends both with it.
+/// `generated`; without markers, puts both with it before the Figures
+/// section (which `figures` rewrites up to the next section), or at the end.
 pub fn splice(text: &str, generated: &str) -> String {
     match (text.find(BEGIN), text.find(END)) {
         (Some(a), Some(b)) if a < b => {
             format!("{}{BEGIN}\n\n{generated}\n{}", &text[..a], &text[b..])
         }
-        _ => format!("{text}\n{BEGIN}\n\n{generated}\n{END}\n"),
+        _ => {
+            let block = format!("{BEGIN}\n\n{generated}\n{END}\n\n");
+            match text.find("\n## Figures") {
+                Some(i) => format!("{}{block}{}", &text[..i + 1], &text[i + 1..]),
+                None => format!("{text}\n{block}"),
+            }
+        }
     }
 }
 
@@ -257,7 +264,7 @@ the optimum (early stop) or the budget ran out.\n"
     }
     let _ = writeln!(
         s,
-        "\n### Table 6.1/6.2 style (ours: mean [min, max] over seeds; thesis in brackets)\n"
+        "\n### Table 6.1/6.2 style (ours: mean [min, max] over seeds; thesis in parentheses)\n"
     );
     let _ = writeln!(s, "| scenario | method | seeds | extinguished | gap to optimum | verification time | training time | total verifications | unsafe verifications | unsafe trajectories |");
     let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
@@ -360,4 +367,28 @@ pub fn write_report(
     figures::write_atomic(report, text.as_bytes())?;
     figures::regenerate(runs, report, scenarios_dir)?;
     Ok(results.len())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn splice_replaces_between_markers_and_keeps_figures_last() {
+        let text = "# R\n\nprose\n\n## Figures\n\n![a](figures/a.svg)\n";
+        let once = splice(text, "T1\n");
+        assert!(once.find("T1").unwrap() < once.find("## Figures").unwrap());
+        assert!(once.contains("prose"));
+        let twice = splice(&once, "T2\n");
+        assert!(!twice.contains("T1") && twice.contains("T2"));
+        assert_eq!(twice.matches(BEGIN).count(), 1);
+        assert_eq!(twice.matches(END).count(), 1);
+        let figs = figures::replace_section(&twice, "## Figures\n\nnew\n");
+        assert!(figs.contains("T2") && figs.contains("new") && !figs.contains("a.svg"));
+    }
+
+    #[test]
+    fn stats_are_mean_min_max() {
+        assert_eq!(stats(&[1.0, 2.0, 6.0]), (3.0, 1.0, 6.0));
+    }
 }
