@@ -98,7 +98,7 @@ impl Hyper {
                 lambda: 0.95,
                 lr_actor: 5e-4,
                 lr_critic: 1e-3,
-                entropy: 0.05,
+                entropy: 0.15,
                 entropy_final: None,
                 entropy_decay_updates: 0,
                 value_coef: 0.5,

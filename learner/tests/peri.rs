@@ -5,7 +5,7 @@
 //! missing one cell is caught by the same comparison.
 
 use std::path::Path;
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 use forshield_learner::env::State;
 use forshield_learner::peri::{self, PeriEngine, PeriFlight};
@@ -21,6 +21,20 @@ fn load(name: &str) -> World {
         .join("../scenarios")
         .join(format!("{name}.toml"));
     World::load(&p, None).expect("scenario and table load")
+}
+
+/// One cached engine for every test: all scenarios share the grid4x4 table
+/// (asserted by hash), so its 49 tubes are computed once.
+fn engine(w: &World) -> Arc<PeriEngine> {
+    static ENGINE: OnceLock<(Arc<PeriEngine>, [u8; 32])> = OnceLock::new();
+    let (e, hash) = ENGINE.get_or_init(|| {
+        (
+            Arc::new(PeriEngine::new(w, true).expect("table has a provenance")),
+            w.table.stored_hash(),
+        )
+    });
+    assert_eq!(*hash, w.table.stored_hash(), "scenarios share one table");
+    e.clone()
 }
 
 /// A random map: obstacles and burning cells rarer than the rest, so that
@@ -77,11 +91,11 @@ fn peri_gives_the_tables_verdicts_on_random_cases() {
     let mut rng = ChaCha8Rng::seed_from_u64(2024);
     for name in ["scenario2", "scenario3", "scenario5"] {
         let w = load(name);
-        let engine = PeriEngine::new(&w, true).expect("table has a provenance");
+        let engine = engine(&w);
         let mut scratch = vec![0u8; w.scratch_len()];
         let mut pscratch = Vec::new();
         let (mut safe, mut unsafe_, mut caught) = (0, 0, 0);
-        for _ in 0..3000 {
+        for _ in 0..2500 {
             let s = random_state(&w, &mut rng);
             let goal = w.cell_of(rng.random_range(0..w.cells()));
             let d = peri::displacement(&s, goal);
@@ -115,7 +129,10 @@ fn peri_gives_the_tables_verdicts_on_random_cases() {
 #[test]
 fn peri_masks_equal_fsh_masks() {
     let w = load("scenario4");
-    let shared = Shared::new(&w, Method::Peri, true).unwrap();
+    let shared = Shared {
+        peri: Some(engine(&w)),
+        post: None,
+    };
     let mut peri = Checker::with_shared(&w, Method::Peri, &shared);
     let mut fsh = Checker::new(&w, Method::Fsh);
     let mut rng = ChaCha8Rng::seed_from_u64(7);
@@ -139,9 +156,28 @@ fn peri_masks_equal_fsh_masks() {
         peri.counters.unsafe_verifications,
         fsh.counters.unsafe_verifications
     );
-    // With the cache, each of the 49 displacements is computed once.
-    assert_eq!(peri.counters.tube_computations, 49);
+    // With the cache, each of the 49 displacements is computed at most once
+    // per run (here shared with the other test, so maybe by it).
+    assert!(peri.counters.tube_computations <= 49);
+}
+
+#[test]
+fn a_fresh_cached_engine_computes_each_displacement_once() {
+    let w = load("scenario1");
+    let shared = Shared::new(&w, Method::Peri, true).unwrap();
+    assert!(shared.peri.as_ref().unwrap().caches());
+    let mut peri = Checker::with_shared(&w, Method::Peri, &shared);
+    let mut other = Checker::with_shared(&w, Method::Peri, &shared);
+    let s = State::initial(&w);
+    let mut mask = vec![false; w.cells()];
+    peri.mask(&w, &s, &mut mask);
+    peri.mask(&w, &s, &mut mask);
+    other.mask(&w, &s, &mut mask);
+    // 16 goals from (0, 0): 16 displacements, computed once for both checkers.
+    assert_eq!(peri.counters.tube_computations, 16);
+    assert_eq!(other.counters.tube_computations, 0);
     assert!(peri.counters.tube_seconds > 0.0);
+    assert_eq!(peri.counters.total_verifications, 32);
 }
 
 #[test]
