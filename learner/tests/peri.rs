@@ -198,3 +198,91 @@ fn uncached_peri_recomputes_every_query() {
     // (1, 2) is the obstacle of scenario 1.
     assert_eq!(peri.counters.unsafe_verifications, 1);
 }
+
+/// `check_windows` fails closed on tubes that are not verified or not
+/// well formed, and reports the geofence before any cell.
+#[test]
+fn check_windows_fails_closed() {
+    use forshield_runtime::shield::{check_windows, Reason};
+    use forshield_runtime::FlightStatus;
+    let w = load("scenario1");
+    let s = State::initial(&w);
+    let mut buf = vec![0u8; w.scratch_len()];
+    let run = |status, windows: Vec<(f64, f64, Vec<(i32, i32)>)>, buf: &mut Vec<u8>| {
+        check_windows(
+            &w.model,
+            &s.grid,
+            w.rows,
+            w.cols,
+            s.obs(&w),
+            status,
+            windows,
+            &mut Scratch::new(buf),
+        )
+        .unwrap()
+    };
+    let diverged = Verdict::Unsafe(Reason::Unverified {
+        status: FlightStatus::Diverged,
+    });
+    let ok = vec![(0.0, 1.0, vec![(0, 0)])];
+    assert_eq!(
+        run(FlightStatus::Verified, ok.clone(), &mut buf),
+        Verdict::Safe
+    );
+    assert_eq!(
+        run(FlightStatus::NotSettled, ok, &mut buf),
+        Verdict::Unsafe(Reason::Unverified {
+            status: FlightStatus::NotSettled
+        })
+    );
+    assert_eq!(run(FlightStatus::Verified, vec![], &mut buf), diverged);
+    for bad in [
+        (f64::NAN, 1.0),
+        (0.0, f64::INFINITY),
+        (-1.0, 1.0),
+        (2.0, 1.0),
+    ] {
+        let v = run(
+            FlightStatus::Verified,
+            vec![(bad.0, bad.1, vec![(0, 0)])],
+            &mut buf,
+        );
+        assert_eq!(v, diverged, "{bad:?}");
+    }
+    // From (0, 0), offset (0, -1) is outside the grid; (1, 2) is the obstacle.
+    let v = run(
+        FlightStatus::Verified,
+        vec![(0.0, 1.0, vec![(0, 0)]), (1.0, 2.0, vec![(0, -1), (1, 2)])],
+        &mut buf,
+    );
+    assert_eq!(v, Verdict::Unsafe(Reason::Geofence { window: 1 }));
+    let v = run(
+        FlightStatus::Verified,
+        vec![(0.0, 1.0, vec![(0, 0), (1, 2)])],
+        &mut buf,
+    );
+    assert!(
+        matches!(
+            v,
+            Verdict::Unsafe(Reason::Cell {
+                cell: (1, 2),
+                window: 0,
+                ..
+            })
+        ),
+        "{v:?}"
+    );
+    // Too little scratch for a late window: refused, not answered.
+    let mut small = vec![0u8; w.cells()];
+    let r = check_windows(
+        &w.model,
+        &s.grid,
+        w.rows,
+        w.cols,
+        s.obs(&w),
+        FlightStatus::Verified,
+        vec![(0.0, 10.0 * w.period, vec![(0, 0)])],
+        &mut Scratch::new(&mut small),
+    );
+    assert!(r.is_err(), "{r:?}");
+}
