@@ -208,7 +208,8 @@ fn check_windows_fails_closed() {
     let w = load("scenario1");
     let s = State::initial(&w);
     let mut buf = vec![0u8; w.scratch_len()];
-    let run = |status, windows: Vec<(f64, f64, Vec<(i32, i32)>)>, buf: &mut Vec<u8>| {
+    type Windows = Vec<(f64, f64, Vec<(i32, i32)>)>;
+    let run = |status, windows: Windows, buf: &mut Vec<u8>| {
         check_windows(
             &w.model,
             &s.grid,
