@@ -57,6 +57,27 @@ enum Command {
         /// Stop after this many updates (a reproducible budget).
         #[arg(long)]
         updates: Option<u64>,
+        /// Override the rollout length per update (n-step / GAE horizon).
+        #[arg(long)]
+        steps: Option<usize>,
+        /// Override the GAE lambda (0..=1).
+        #[arg(long)]
+        lambda: Option<f64>,
+        /// Override the actor's learning rate.
+        #[arg(long)]
+        lr_actor: Option<f64>,
+        /// Entropy coefficient reached after --entropy-decay updates (linear).
+        #[arg(long)]
+        entropy_final: Option<f64>,
+        #[arg(long, default_value_t = 0)]
+        entropy_decay: u64,
+        /// Override the shaping weight (0: none).
+        #[arg(long)]
+        shaping: Option<f64>,
+        /// peri: recompute the tube at every query (the thesis's peri)
+        /// instead of once per displacement and run.
+        #[arg(long)]
+        no_peri_cache: bool,
     },
     /// The exact optimal safe plan and its mission time.
     Solve {
@@ -73,7 +94,7 @@ enum Command {
         /// Scenario files (default: scenarios/scenario1..5.toml).
         #[arg(long, num_args = 1..)]
         scenarios: Vec<PathBuf>,
-        #[arg(long, value_enum, num_args = 1.., default_values_t = vec![Method::Fsh, Method::Line, Method::Sim, Method::None])]
+        #[arg(long, value_enum, num_args = 1.., default_values_t = vec![Method::Fsh, Method::Peri, Method::Post, Method::Line, Method::Sim, Method::None])]
         methods: Vec<Method>,
         #[arg(long, num_args = 1.., default_values_t = vec![0u64])]
         seeds: Vec<u64>,
@@ -90,6 +111,17 @@ enum Command {
         report: PathBuf,
         #[arg(long)]
         table: Option<PathBuf>,
+    },
+    /// The result tables of existing runs, spliced into the report between
+    /// its generated-section markers; then its figures.
+    Report {
+        /// Run directories (each holding `*/result.json`, or a `result.json`).
+        #[arg(long, num_args = 1.., required = true)]
+        runs: Vec<PathBuf>,
+        #[arg(long, default_value = "docs/RESULTS.md")]
+        report: PathBuf,
+        #[arg(long, default_value = "scenarios")]
+        scenarios: PathBuf,
     },
     /// SVG figures (learning curves, best plan) for existing runs, written to
     /// `figures/` next to the report; updates the report's Figures section.
@@ -146,6 +178,13 @@ fn run(cli: Cli) -> Result<(), Error> {
             gamma,
             envs,
             updates,
+            no_peri_cache,
+            steps,
+            lambda,
+            lr_actor,
+            entropy_final,
+            entropy_decay,
+            shaping,
         } => {
             let world = World::load(&scenario, table.as_deref())?;
             let mut hyper = forshield_learner::train::Hyper::for_config(config, method);
@@ -164,6 +203,31 @@ fn run(cli: Cli) -> Result<(), Error> {
                 }
                 hyper.n_envs = n;
             }
+            if let Some(n) = steps {
+                if n == 0 {
+                    return Err(Error::Input("--steps must be positive".into()));
+                }
+                hyper.n_steps = n;
+            }
+            if let Some(l) = lambda {
+                if !(0.0..=1.0).contains(&l) {
+                    return Err(Error::Input("--lambda must be in [0, 1]".into()));
+                }
+                hyper.lambda = l;
+            }
+            if let Some(lr) = lr_actor {
+                if !(lr > 0.0 && lr.is_finite()) {
+                    return Err(Error::Input("--lr-actor must be positive".into()));
+                }
+                hyper.lr_actor = lr;
+            }
+            if entropy_final.is_some() {
+                hyper.entropy_final = entropy_final;
+                hyper.entropy_decay_updates = entropy_decay;
+            }
+            if let Some(w) = shaping {
+                hyper.shaping = w;
+            }
             let opts = TrainOptions {
                 hyper: Some(hyper),
                 max_updates: updates,
@@ -173,16 +237,22 @@ fn run(cli: Cli) -> Result<(), Error> {
                 minutes,
                 target_gap,
                 progress: !quiet,
+                peri_cache: !no_peri_cache,
             };
             let result = train::train_and_write(&world, &opts, &out)?;
             println!(
-                "{}: method {} seed {}: mission time {} (optimum {}), {:.1} s training, {} unsafe trajectories; wrote {}",
+                "{}: method {} seed {}: mission time {} (optimum {}), {:.1} s training, {:.2} s verification ({} verifications, {} unsafe, {} tubes computed in {:.2} s), {} unsafe trajectories; wrote {}",
                 result.scenario,
                 result.method,
                 result.seed,
                 result.mission_time.map_or("none".into(), |t| format!("{t:.2} s")),
                 result.optimal_mission_time.map_or("none".into(), |t| format!("{t:.2} s")),
                 result.training_seconds,
+                result.verification_seconds,
+                result.total_verifications,
+                result.unsafe_verifications,
+                result.tube_computations,
+                result.tube_seconds,
                 result.unsafe_trajectories,
                 out.join("result.json").display()
             );
@@ -216,6 +286,15 @@ fn run(cli: Cli) -> Result<(), Error> {
                 table,
             };
             experiment::run(&plan)
+        }
+        Command::Report {
+            runs,
+            report,
+            scenarios,
+        } => {
+            let n = experiment::write_report(&runs, &report, &scenarios)?;
+            eprintln!("{}: tables of {n} runs and their figures", report.display());
+            Ok(())
         }
         Command::Figures {
             runs,
