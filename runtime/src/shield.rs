@@ -338,6 +338,16 @@ struct Prop<'q> {
     target: Option<(Region, u32)>,
 }
 
+/// How a propagation finds the fires of each epoch.
+#[derive(Clone, Copy)]
+enum Fires<'q> {
+    /// Scan every epoch; the whole scratch holds epochs.
+    Scan,
+    /// Keep lists in the scratch's last [`FIRE_LISTS`] slots (sized by
+    /// [`Scratch::required_len`]); the kernel's taps (`None`: too many).
+    Listed(Option<&'q env::Taps>),
+}
+
 impl<'q> Prop<'q> {
     fn new(
         model: &'q EnvModel<'q>,
@@ -345,11 +355,15 @@ impl<'q> Prop<'q> {
         cols: usize,
         grid: &'q [u8],
         buf: &'q mut [u8],
-        taps: Option<&'q env::Taps>,
+        fires: Fires<'q>,
     ) -> Prop<'q> {
         let rc = rows * cols;
         let list_len = FIRE_LISTS * rc;
-        let (buf, lists) = if rc <= 1 << 16 && buf.len() >= rc + list_len {
+        let (taps, listed) = match fires {
+            Fires::Scan => (None, false),
+            Fires::Listed(t) => (t, true),
+        };
+        let (buf, lists) = if listed && rc <= 1 << 16 && buf.len() >= rc + list_len {
             let at = buf.len() - list_len;
             buf.split_at_mut(at)
         } else {
@@ -620,7 +634,7 @@ impl<'t, 'm> Shield<'t, 'm> {
             cols as usize,
             grid,
             scratch.buf,
-            self.taps.as_ref(),
+            Fires::Listed(self.taps.as_ref()),
         )
         .restricted(flight_region(&flight, start, rows, cols), hi);
         let inside = bbox_inside(&flight, start, rows, cols);
@@ -660,7 +674,7 @@ impl<'t, 'm> Shield<'t, 'm> {
             cols as usize,
             grid,
             scratch.buf,
-            self.taps.as_ref(),
+            Fires::Listed(self.taps.as_ref()),
         );
         let max_hi = epoch_span(obs.phase, period, 0.0, self.table.max_t_end()).1;
         prop.ensure(max_hi)?;
@@ -961,7 +975,15 @@ where
     });
     let start = (obs.cell.0 as i32, obs.cell.1 as i32);
     let period = model.period();
-    let mut prop = Prop::new(model, rows as usize, cols as usize, grid, scratch.buf);
+    // Scratch sized for the epochs alone (no fire lists), as documented.
+    let mut prop = Prop::new(
+        model,
+        rows as usize,
+        cols as usize,
+        grid,
+        scratch.buf,
+        Fires::Scan,
+    );
     let mut count = 0u32;
     for (t0, t1, cells) in windows {
         let w = count;
