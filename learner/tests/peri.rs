@@ -11,7 +11,7 @@ use forshield_learner::env::State;
 use forshield_learner::peri::{self, PeriEngine, PeriFlight};
 use forshield_learner::safety::{Checker, Method, Shared};
 use forshield_learner::World;
-use forshield_runtime::env::Tank;
+use forshield_runtime::env::{CellState, Tank};
 use forshield_runtime::{Scratch, Verdict};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -273,10 +273,20 @@ fn check_windows_fails_closed() {
         ),
         "{v:?}"
     );
-    // Too little scratch for a late window: refused, not answered.
+    // Too little scratch for a late window: refused, not answered. (With
+    // scenario 1's model, where only obstacles are unsafe, no propagation is
+    // needed and any scratch would do; with FIRE4 unsafe it is.)
+    let fire_unsafe = forshield_runtime::env::EnvModel::new(
+        w.model.kernel(),
+        w.model.side(),
+        w.model.divisor(),
+        w.model.period(),
+        w.model.unsafe_mask() | CellState::Fire4.unsafe_bit(),
+    )
+    .unwrap();
     let mut small = vec![0u8; w.cells()];
     let r = check_windows(
-        &w.model,
+        &fire_unsafe,
         &s.grid,
         w.rows,
         w.cols,
