@@ -100,7 +100,15 @@ pub struct Solution {
 /// arrives earlier. The one place where this simulation is not literal is
 /// `AE` on a cell the earlier label finds unlit where the later one finds
 /// fire1 (the earlier keeps its water); the tests compare this search with
-/// the phase search and with exhaustive search on small maps.
+/// the phase search and with exhaustive search on small maps. Where the fire
+/// cannot spread (a kernel whose only weight is a centre equal to the
+/// divisor, scenarios 1 and 3) `En` is the identity, the two labels' futures
+/// are the same up to the time shift, and the argument is literal. Measured
+/// for the spreading scenarios (`forshield solve --search phase`, which is
+/// exact without any premise and is seeded with the merged plan as a bound):
+/// scenario 5 completes (1.83 M labels, 9.7 s) and confirms the merged
+/// optimum 145.00 s; scenarios 2 and 4 hit the label cap, so their merged
+/// optima rest on this argument.
 pub fn merged_premise(world: &World) -> bool {
     let mask = world.model.unsafe_mask();
     let mut ok = true;
