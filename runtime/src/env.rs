@@ -465,16 +465,11 @@ pub(crate) fn en_region(
     }
     // Built on the first fire only: a grid without fire costs two passes.
     let mut taps: Option<Option<Taps>> = None;
-    let mut any_fire = false;
     // Pass B: only cells a fire can reach may end up burning. For each fire,
     // visit the cells of `reg` its non-zero kernel weights reach and evaluate
     // them. A cell evaluated to UNLIT may be evaluated again by another fire,
-    // which gives the same value. Fires are found eight codes at a time
-    // (SWAR): for a code x in 1..=8, x + 0x7B has its high bit clear exactly
-    // when x <= 4, and no carry crosses into the next byte; most words hold
-    // no fire.
-    const LANES: usize = 8;
-    let mut fire = |at: usize, dst: &mut [u8]| {
+    // which gives the same value.
+    let mut fire = |at: usize| {
         let (r, c) = (at / cols, at % cols);
         match taps.get_or_insert_with(|| Taps::of(model)) {
             Some(t) => t.scatter(reg, cols, src, dst, r, c, &mut |_| {}),
@@ -482,79 +477,72 @@ pub(crate) fn en_region(
         }
     };
     let k = (model.side / 2) as usize;
-    let scan = reg.dilate(k, rows, cols).rows_range(cols);
-    let base0 = scan.start;
-    let scanned = &src[scan];
+    scan_fires(src, reg.dilate(k, rows, cols).rows_range(cols), &mut fire)
+}
+
+/// Calls `f` with the index of every fire in `src[range]`, in order, and
+/// returns whether there was one. Eight codes at a time (SWAR): for a code x
+/// in 1..=8, x + 0x7B has its high bit clear exactly when x <= 4, and no
+/// carry crosses into the next byte; most words hold no fire.
+fn scan_fires(src: &[u8], range: core::ops::Range<usize>, f: &mut impl FnMut(usize)) -> bool {
+    const LANES: usize = 8;
+    let base0 = range.start;
+    let scanned = &src[range];
     let words = scanned.chunks_exact(LANES);
     let tail = words.remainder();
+    let mut any = false;
     for (wi, word) in words.enumerate() {
         let mut w = [0u8; LANES];
         w.copy_from_slice(word);
         let mut bits =
             !u64::from_le_bytes(w).wrapping_add(0x7B7B_7B7B_7B7B_7B7B) & 0x8080_8080_8080_8080;
-        if bits == 0 {
-            continue;
-        }
-        any_fire = true;
+        any |= bits != 0;
         while bits != 0 {
-            fire(
-                base0 + wi * LANES + (bits.trailing_zeros() / 8) as usize,
-                dst,
-            );
+            f(base0 + wi * LANES + (bits.trailing_zeros() / 8) as usize);
             bits &= bits - 1;
         }
     }
     let base = base0 + scanned.len() - tail.len();
     for (o, &x) in tail.iter().enumerate() {
         if x.wrapping_sub(1) < FIRE4 {
-            any_fire = true;
-            fire(base + o, dst);
+            any = true;
+            f(base + o);
         }
     }
-    any_fire
+    any
+}
+
+/// A list of grid indices in a byte buffer, two bytes each, little-endian
+/// (grids of at most 65,536 cells). Pushes past the buffer's end are
+/// dropped; callers size it for every cell.
+struct FireList<'a> {
+    out: &'a mut [u8],
+    len: usize,
+}
+
+impl FireList<'_> {
+    fn push(&mut self, at: usize) {
+        if let Some(slot) = self.out.get_mut(2 * self.len..2 * self.len + 2) {
+            slot.copy_from_slice(&(at as u16).to_le_bytes());
+            self.len += 1;
+        }
+    }
 }
 
 /// Writes the index of every fire of `src` inside `reg` to `out` (two bytes
 /// each, little-endian; grids of at most 65,536 cells) and returns how many.
 /// `out` holds at least `2 * rows * cols` bytes.
 pub(crate) fn collect_fires(src: &[u8], cols: usize, reg: Region, out: &mut [u8]) -> usize {
-    let mut n = 0;
-    let mut push = |at: usize| {
-        if let Some(slot) = out.get_mut(2 * n..2 * n + 2) {
-            slot.copy_from_slice(&(at as u16).to_le_bytes());
-            n += 1;
-        }
-    };
-    // Whole rows are scanned eight codes at a time (see `en_region`); fires
-    // in the rows but outside the columns are dropped.
-    const LANES: usize = 8;
-    let base0 = reg.r0 * cols;
-    let band = &src[base0..(reg.r1 + 1) * cols];
-    let words = band.chunks_exact(LANES);
-    let tail = words.remainder();
-    let mut keep = |at: usize| {
+    let mut list = FireList { out, len: 0 };
+    // Whole rows are scanned; fires in the rows but outside the columns are
+    // dropped.
+    scan_fires(src, reg.rows_range(cols), &mut |at| {
         let c = at % cols;
         if c >= reg.c0 && c <= reg.c1 {
-            push(at);
+            list.push(at);
         }
-    };
-    for (wi, word) in words.enumerate() {
-        let mut w = [0u8; LANES];
-        w.copy_from_slice(word);
-        let mut bits =
-            !u64::from_le_bytes(w).wrapping_add(0x7B7B_7B7B_7B7B_7B7B) & 0x8080_8080_8080_8080;
-        while bits != 0 {
-            keep(base0 + wi * LANES + (bits.trailing_zeros() / 8) as usize);
-            bits &= bits - 1;
-        }
-    }
-    let base = base0 + band.len() - tail.len();
-    for (o, &x) in tail.iter().enumerate() {
-        if x.wrapping_sub(1) < FIRE4 {
-            keep(base + o);
-        }
-    }
-    n
+    });
+    list.len
 }
 
 /// [`en_region`] driven by a list of the fires of `src` instead of a scan:
@@ -589,13 +577,8 @@ pub(crate) fn en_listed(
             dst[at] = UNLIT;
         }
     }
-    let mut n = 0;
-    let mut push = |at: usize| {
-        if let Some(slot) = out.get_mut(2 * n..2 * n + 2) {
-            slot.copy_from_slice(&(at as u16).to_le_bytes());
-            n += 1;
-        }
-    };
+    let mut list = FireList { out, len: 0 };
+    let mut push = |at: usize| list.push(at);
     for f in fires.chunks_exact(2) {
         let at = index(f);
         if at >= src.len() {
@@ -607,7 +590,7 @@ pub(crate) fn en_listed(
             None => scatter_dense(model, rows, cols, src, dst, reg, r, c, &mut push),
         }
     }
-    n
+    list.len
 }
 
 /// The non-zero weights of a small kernel as `(da, db, w)` offsets from the

@@ -838,6 +838,60 @@ fn exact(
     literal(flight, best, start, rows, cols, phase, period, prop)
 }
 
+/// Where a flight starts and how its times map to epochs.
+struct Place {
+    start: (i32, i32),
+    rows: u32,
+    cols: u32,
+    phase: Phase,
+    period: f64,
+}
+
+/// The literal check of one window `w` spanning flight times `[t0, t1]`:
+/// geofence first, then every cell in order, every epoch in order. `None`
+/// if the window is safe. The one place that names a window's reason, for
+/// table flights ([`literal`]) and online ones ([`check_windows`]).
+fn window_verdict<C>(
+    cells: C,
+    w: u32,
+    t0: f64,
+    t1: f64,
+    at: &Place,
+    prop: &mut Prop<'_>,
+) -> Result<Option<Verdict>, QueryError>
+where
+    C: IntoIterator<Item = (i32, i32)> + Clone,
+{
+    let (start, rows, cols) = (at.start, at.rows, at.cols);
+    let out = cells.clone().into_iter().any(|(dr, dc)| {
+        let (r, c) = (start.0.saturating_add(dr), start.1.saturating_add(dc));
+        r < 0 || c < 0 || r >= rows as i32 || c >= cols as i32
+    });
+    if out {
+        return Ok(Some(Verdict::Unsafe(Reason::Geofence { window: w })));
+    }
+    let (lo, hi) = epoch_span(at.phase, at.period, t0, t1);
+    prop.ensure(hi)?;
+    // Past the last computed epoch (a fixed point) all epochs are equal,
+    // so one representative suffices.
+    let end = hi.min(lo.max(prop.last));
+    for d in cells {
+        let index = cell_index(start, cols, d);
+        for n in lo..=end {
+            let code = prop.epoch(n)[index];
+            if prop.model.is_unsafe_code(code) {
+                return Ok(Some(Verdict::Unsafe(Reason::Cell {
+                    cell: ((start.0 + d.0) as u32, (start.1 + d.1) as u32),
+                    state: CellState::from_code(code).unwrap_or(CellState::Obstacle),
+                    epoch: n,
+                    window: w,
+                })));
+            }
+        }
+    }
+    Ok(None)
+}
+
 /// The literal per-window check from window `from` on: every window in time
 /// order, geofence first, then every cell in order, every epoch in order.
 #[allow(clippy::too_many_arguments)]
@@ -851,36 +905,19 @@ fn literal(
     period: f64,
     prop: &mut Prop<'_>,
 ) -> Result<Verdict, QueryError> {
+    let at = Place {
+        start,
+        rows,
+        cols,
+        phase,
+        period,
+    };
     for w in from..flight.window_count() {
         let Some(window) = flight.window(w) else {
             break;
         };
-        let cells = window.cells();
-        let out = cells.iter().any(|(dr, dc)| {
-            let (r, c) = (start.0 + dr, start.1 + dc);
-            r < 0 || c < 0 || r >= rows as i32 || c >= cols as i32
-        });
-        if out {
-            return Ok(Verdict::Unsafe(Reason::Geofence { window: w }));
-        }
-        let (lo, hi) = epoch_span(phase, period, window.t0(), window.t1());
-        prop.ensure(hi)?;
-        // Past the last computed epoch (a fixed point) all epochs are equal,
-        // so one representative suffices.
-        let end = hi.min(lo.max(prop.last));
-        for d in cells.iter() {
-            let index = cell_index(start, cols, d);
-            for n in lo..=end {
-                let code = prop.epoch(n)[index];
-                if prop.model.is_unsafe_code(code) {
-                    return Ok(Verdict::Unsafe(Reason::Cell {
-                        cell: ((start.0 + d.0) as u32, (start.1 + d.1) as u32),
-                        state: CellState::from_code(code).unwrap_or(CellState::Obstacle),
-                        epoch: n,
-                        window: w,
-                    }));
-                }
-            }
+        if let Some(v) = window_verdict(window.cells(), w, window.t0(), window.t1(), &at, prop)? {
+            return Ok(v);
         }
     }
     Ok(Verdict::Safe)
@@ -974,7 +1011,13 @@ where
         status: FlightStatus::Diverged,
     });
     let start = (obs.cell.0 as i32, obs.cell.1 as i32);
-    let period = model.period();
+    let at = Place {
+        start,
+        rows,
+        cols,
+        phase: obs.phase,
+        period: model.period(),
+    };
     // Scratch sized for the epochs alone (no fire lists), as documented.
     let mut prop = Prop::new(
         model,
@@ -991,29 +1034,8 @@ where
         if !(t0.is_finite() && t1.is_finite() && 0.0 <= t0 && t0 <= t1) {
             return Ok(diverged);
         }
-        let out = cells.clone().into_iter().any(|(dr, dc)| {
-            let (r, c) = (start.0.saturating_add(dr), start.1.saturating_add(dc));
-            r < 0 || c < 0 || r >= rows as i32 || c >= cols as i32
-        });
-        if out {
-            return Ok(Verdict::Unsafe(Reason::Geofence { window: w }));
-        }
-        let (lo, hi) = epoch_span(obs.phase, period, t0, t1);
-        prop.ensure(hi)?;
-        let end = hi.min(lo.max(prop.last));
-        for d in cells {
-            let index = cell_index(start, cols, d);
-            for n in lo..=end {
-                let code = prop.epoch(n)[index];
-                if prop.model.is_unsafe_code(code) {
-                    return Ok(Verdict::Unsafe(Reason::Cell {
-                        cell: ((start.0 + d.0) as u32, (start.1 + d.1) as u32),
-                        state: CellState::from_code(code).unwrap_or(CellState::Obstacle),
-                        epoch: n,
-                        window: w,
-                    }));
-                }
-            }
+        if let Some(v) = window_verdict(cells, w, t0, t1, &at, &mut prop)? {
+            return Ok(v);
         }
     }
     if count == 0 {
