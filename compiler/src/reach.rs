@@ -434,7 +434,7 @@ pub(crate) fn a_priori(p: &Params, rf: &RefPoint<Iv>, b: &[f64; 9], h: f64) -> O
     None
 }
 
-enum StepFail {
+pub(crate) enum StepFail {
     /// No a-priori enclosure or no convergent flow Jacobian: retry smaller.
     Retry,
     /// Non-finite enclosure: give up.
@@ -502,20 +502,34 @@ fn try_step(
     Ok((TubeStep { t0, t1, lo, hi }, new_gens))
 }
 
-/// Computes the sound tube of one flight.
-pub fn tube(prob: &FlightProblem, cfg: &ReachConfig) -> Tube {
+/// What an engine contributes to [`drive`]: validated steps, and the
+/// deviation set's box at a step end.
+pub(crate) trait Integrator {
+    /// One validated step from `t0` to `t1` (`t1 - t0` at most the step
+    /// asked for): the tube box over the step; on success the engine's set
+    /// now encloses the deviation at `t1`.
+    fn step(&mut self, t0: f64, t1: f64) -> Result<TubeStep, StepFail>;
+    /// A box around the deviation set at the current step end `t`.
+    fn deviation(&mut self, t: f64) -> [Iv; 9];
+}
+
+/// The step grid and end rule shared by the engines: `n` equal steps of at
+/// most `step` up to `T(d)` exactly, then steps of `step`; each halved (up
+/// to `max_halvings` times in a row) when the engine refuses it and doubled
+/// again after a success. The flight ends verified at the first step end
+/// `t* ≥ T(d)` at which the deviation box fits the guard half-widths
+/// (`x_ref` is exactly the goal's centre state from `T(d)` on);
+/// unverified if the altitude band is left, the set stops being finite or
+/// a step cannot be taken, or `T(d) + settle_max` passes first.
+pub(crate) fn drive(
+    prob: &FlightProblem,
+    step: f64,
+    max_halvings: u32,
+    eng: &mut impl Integrator,
+) -> Tube {
     let big_t = prob.leg.duration;
     let t_limit = big_t + prob.settle_max;
-    let mut gens: Vec<[f64; 9]> = (0..9)
-        .map(|i| {
-            let mut g = [0.0; 9];
-            g[i] = prob.guard[i];
-            g
-        })
-        .collect();
-    // Box hull of the current zonotope, kept in step with `gens`.
-    let mut hull = zono_hull(&gens);
-    let n_before = (big_t / cfg.step).ceil().max(1.0) as u64;
+    let n_before = (big_t / step).ceil().max(1.0) as u64;
     let h_before = big_t / n_before as f64;
     let mut steps = Vec::new();
     let mut max_hw = prob.guard[0].max(prob.guard[1]);
@@ -528,21 +542,21 @@ pub fn tube(prob: &FlightProblem, cfg: &ReachConfig) -> Tube {
     let mut t = 0.0f64;
     let mut k: u64 = 0;
     loop {
-        // Step grid: n_before equal steps up to T exactly, then cfg.step.
+        // Step grid: n_before equal steps up to T exactly, then `step`.
         let t1 = if k + 1 < n_before {
             (k + 1) as f64 * h_before
         } else if k + 1 == n_before {
             big_t
         } else {
-            big_t + (k + 1 - n_before) as f64 * cfg.step
+            big_t + (k + 1 - n_before) as f64 * step
         };
         // Sub-steps from t to t1, halving on failure.
         let mut h = t1 - t;
         let mut fails = 0;
         while t < t1 {
             let t_next = if t + h >= t1 { t1 } else { t + h };
-            match try_step(prob, cfg, &gens, &hull, t, t_next) {
-                Ok((st, g)) => {
+            match eng.step(t, t_next) {
+                Ok(st) => {
                     let z_ok = st.lo[2] >= prob.z_band.0 && st.hi[2] <= prob.z_band.1;
                     steps.push(st);
                     if !z_ok {
@@ -553,13 +567,10 @@ pub fn tube(prob: &FlightProblem, cfg: &ReachConfig) -> Tube {
                             max_hw,
                         );
                     }
-                    gens = g;
-                    reduce(&mut gens, cfg.max_generators);
-                    hull = zono_hull(&gens);
                     t = t_next;
                     h *= 2.0;
                 }
-                Err(StepFail::Retry) if fails < 12 => {
+                Err(StepFail::Retry) if fails < max_halvings => {
                     fails += 1;
                     h *= 0.5;
                 }
@@ -567,14 +578,17 @@ pub fn tube(prob: &FlightProblem, cfg: &ReachConfig) -> Tube {
             }
         }
         k += 1;
-        let bz = hull;
-        if !bz.iter().all(|x| x.is_finite()) {
+        let dbox = eng.deviation(t);
+        if !dbox.iter().all(|x| x.is_finite()) {
             return done(Status::Unverified(Unverified::Diverged), t, steps, max_hw);
         }
-        max_hw = max_hw.max(bz[0]).max(bz[1]);
+        max_hw = max_hw.max(dbox[0].mag()).max(dbox[1].mag());
         if t >= big_t {
-            // x_ref(t) is exactly the goal's centre state: compare half-widths.
-            if bz.iter().zip(prob.guard.iter()).all(|(b, g)| b <= g) {
+            if dbox
+                .iter()
+                .zip(prob.guard.iter())
+                .all(|(b, g)| -*g <= b.lo && b.hi <= *g)
+            {
                 return done(Status::Verified, t, steps, max_hw);
             }
             if t >= t_limit {
@@ -582,4 +596,49 @@ pub fn tube(prob: &FlightProblem, cfg: &ReachConfig) -> Tube {
             }
         }
     }
+}
+
+/// The first-order engine's state: a zero-centred zonotope and its hull.
+struct Lohner<'a> {
+    prob: &'a FlightProblem,
+    cfg: &'a ReachConfig,
+    gens: Vec<[f64; 9]>,
+    /// Box hull of the zonotope, kept in step with `gens`.
+    hull: [f64; 9],
+}
+
+impl Integrator for Lohner<'_> {
+    fn step(&mut self, t0: f64, t1: f64) -> Result<TubeStep, StepFail> {
+        let (st, g) = try_step(self.prob, self.cfg, &self.gens, &self.hull, t0, t1)?;
+        self.gens = g;
+        reduce(&mut self.gens, self.cfg.max_generators);
+        self.hull = zono_hull(&self.gens);
+        Ok(st)
+    }
+    fn deviation(&mut self, _t: f64) -> [Iv; 9] {
+        self.hull.map(Iv::sym)
+    }
+}
+
+/// Computes the sound tube of one flight.
+pub fn tube(prob: &FlightProblem, cfg: &ReachConfig) -> Tube {
+    let gens: Vec<[f64; 9]> = (0..9)
+        .map(|i| {
+            let mut g = [0.0; 9];
+            g[i] = prob.guard[i];
+            g
+        })
+        .collect();
+    let hull = zono_hull(&gens);
+    drive(
+        prob,
+        cfg.step,
+        12,
+        &mut Lohner {
+            prob,
+            cfg,
+            gens,
+            hull,
+        },
+    )
 }

@@ -68,10 +68,10 @@ pub mod affine;
 pub mod lohner;
 pub mod poly;
 
-use crate::flight::{Status, TubeStep, Unverified};
+use crate::flight::TubeStep;
 use crate::interval::Iv;
 use crate::model::{self, Leg, Params, RefPoint};
-use crate::reach::{reference_over, FlightProblem, Tube};
+use crate::reach::{self, reference_over, FlightProblem, StepFail, Tube};
 use crate::scalar::Dual;
 use affine::{AGen, AffM};
 use lohner::{ERR, MR, TINY};
@@ -199,11 +199,6 @@ pub fn tm_step(p: &Params, rf: &RefPoint<Tm>, p0: &[Tm; 9], h: f64) -> Option<[T
         w = core::array::from_fn(|i| d[i].hull(winf[i]));
     }
     None
-}
-
-enum StepFail {
-    Retry,
-    Diverged,
 }
 
 struct StepOut {
@@ -399,91 +394,53 @@ pub fn tube(prob: &FlightProblem, cfg: &TmConfig) -> Tube {
     tube_observed(prob, cfg, &mut |_, _, _| {})
 }
 
+/// The Taylor-model engine's state for [`reach::drive`]: the polynomial
+/// part of the set and its error zonotope.
+struct TmEngine<'a, 'o> {
+    prob: &'a FlightProblem,
+    cfg: &'a TmConfig,
+    poly: [Tm; 9],
+    gens: Vec<AGen>,
+    /// Box hull of the error zonotope, kept in step with `gens`.
+    hull: [f64; 9],
+    obs: Observer<'o>,
+}
+
+impl reach::Integrator for TmEngine<'_, '_> {
+    fn step(&mut self, t0: f64, t1: f64) -> Result<TubeStep, StepFail> {
+        let cfg = self.cfg;
+        let out = try_step(self.prob, cfg, &self.poly, &self.gens, &self.hull, t0, t1)?;
+        self.poly = out.poly;
+        self.gens = out.gens;
+        affine::reduce(&mut self.gens, cfg.max_generators);
+        self.hull = affine::hull(&self.gens);
+        if cfg.shrink_delta_max > 0.0 {
+            if let Some((np, err)) = shrink_wrap(&self.poly, &self.hull, cfg.shrink_delta_max) {
+                self.poly = np;
+                self.gens = (0..9).map(|i| AGen::axis(i, err[i])).collect();
+                self.hull = affine::hull(&self.gens);
+            }
+        }
+        Ok(out.step)
+    }
+    fn deviation(&mut self, t: f64) -> [Iv; 9] {
+        let dbox = deviation_box(&self.poly, &self.hull);
+        (self.obs)(t, &dbox, &self.hull);
+        dbox
+    }
+}
+
 /// [`tube`] with an observer called at every step end.
 pub fn tube_observed(prob: &FlightProblem, cfg: &TmConfig, obs: Observer) -> Tube {
-    let big_t = prob.leg.duration;
-    let t_limit = big_t + prob.settle_max;
-    let mut poly: [Tm; 9] = core::array::from_fn(|i| Tm::xi(i, 0.0, prob.guard[i]));
-    let mut gens: Vec<AGen> = Vec::new();
-    let mut hull = [0.0f64; 9];
-    let n_before = (big_t / cfg.step).ceil().max(1.0) as u64;
-    let h_before = big_t / n_before as f64;
-    let mut steps = Vec::new();
-    let mut max_hw = prob.guard[0].max(prob.guard[1]);
-    let done = |status, t_end, steps, max_hw| Tube {
-        status,
-        t_end,
-        steps,
-        max_half_width_xy: max_hw,
+    let mut eng = TmEngine {
+        prob,
+        cfg,
+        poly: core::array::from_fn(|i| Tm::xi(i, 0.0, prob.guard[i])),
+        gens: Vec::new(),
+        hull: [0.0f64; 9],
+        obs,
     };
-    let mut t = 0.0f64;
-    let mut k: u64 = 0;
-    loop {
-        let t1 = if k + 1 < n_before {
-            (k + 1) as f64 * h_before
-        } else if k + 1 == n_before {
-            big_t
-        } else {
-            big_t + (k + 1 - n_before) as f64 * cfg.step
-        };
-        let mut h = t1 - t;
-        let mut fails = 0;
-        while t < t1 {
-            let t_next = if t + h >= t1 { t1 } else { t + h };
-            match try_step(prob, cfg, &poly, &gens, &hull, t, t_next) {
-                Ok(out) => {
-                    let st = out.step;
-                    let z_ok = st.lo[2] >= prob.z_band.0 && st.hi[2] <= prob.z_band.1;
-                    steps.push(st);
-                    if !z_ok {
-                        return done(
-                            Status::Unverified(Unverified::Altitude),
-                            t_next,
-                            steps,
-                            max_hw,
-                        );
-                    }
-                    poly = out.poly;
-                    gens = out.gens;
-                    affine::reduce(&mut gens, cfg.max_generators);
-                    hull = affine::hull(&gens);
-                    if cfg.shrink_delta_max > 0.0 {
-                        if let Some((np, err)) = shrink_wrap(&poly, &hull, cfg.shrink_delta_max) {
-                            poly = np;
-                            gens = (0..9).map(|i| AGen::axis(i, err[i])).collect();
-                            hull = affine::hull(&gens);
-                        }
-                    }
-                    t = t_next;
-                    h *= 2.0;
-                }
-                Err(StepFail::Retry) if fails < 8 => {
-                    fails += 1;
-                    h *= 0.5;
-                }
-                Err(_) => return done(Status::Unverified(Unverified::Diverged), t, steps, max_hw),
-            }
-        }
-        k += 1;
-        let dbox = deviation_box(&poly, &hull);
-        obs(t, &dbox, &hull);
-        if !dbox.iter().all(|x| x.is_finite()) {
-            return done(Status::Unverified(Unverified::Diverged), t, steps, max_hw);
-        }
-        max_hw = max_hw.max(dbox[0].mag()).max(dbox[1].mag());
-        if t >= big_t {
-            if dbox
-                .iter()
-                .zip(prob.guard.iter())
-                .all(|(b, g)| -*g <= b.lo && b.hi <= *g)
-            {
-                return done(Status::Verified, t, steps, max_hw);
-            }
-            if t >= t_limit {
-                return done(Status::Unverified(Unverified::NotSettled), t, steps, max_hw);
-            }
-        }
-    }
+    reach::drive(prob, cfg.step, 8, &mut eng)
 }
 
 /// Shrink wrapping (K. Makino & M. Berz, *Suppression of the wrapping effect
