@@ -644,7 +644,7 @@ impl<'t, 'm> Shield<'t, 'm> {
                 return Ok(Verdict::Safe);
             }
         }
-        exact(&flight, start, rows, cols, obs.phase, period, &mut prop)
+        exact(&flight, hi, start, rows, cols, obs.phase, period, &mut prop)
     }
 
     /// The safe-goal mask for one `(o, se)`: `mask[r * cols + c]` is whether
@@ -691,12 +691,11 @@ impl<'t, 'm> Shield<'t, 'm> {
             let safe = if !flight.verified() {
                 false
             } else {
-                let inside = bbox_inside(&flight, start, rows, cols);
-                let fast = inside && {
-                    let hi = epoch_span(obs.phase, period, 0.0, flight.t_end()).1;
-                    fast_summary(&flight, start, cols, hi, prop.summary)
-                };
-                fast || exact(&flight, start, rows, cols, obs.phase, period, &mut prop)?.is_safe()
+                let hi = epoch_span(obs.phase, period, 0.0, flight.t_end()).1;
+                let fast = bbox_inside(&flight, start, rows, cols)
+                    && fast_summary(&flight, start, cols, hi, prop.summary);
+                fast || exact(&flight, hi, start, rows, cols, obs.phase, period, &mut prop)?
+                    .is_safe()
             };
             *slot = safe;
             count += safe as usize;
@@ -777,7 +776,8 @@ fn fast_summary(
     })
 }
 
-/// The exact check: the only place that answers "unsafe".
+/// The exact check: the only place that answers "unsafe". `hi_flight` is
+/// the last epoch the whole flight spans (`epoch_span` of `[0, t_end]`).
 ///
 /// A window fails if one of its cells is outside the grid or unsafe in an
 /// epoch the window spans; such a cell is in the union, and is outside the
@@ -791,6 +791,7 @@ fn fast_summary(
 #[allow(clippy::too_many_arguments)]
 fn exact(
     flight: &FlightView<'_>,
+    hi_flight: u32,
     start: (i32, i32),
     rows: u32,
     cols: u32,
@@ -799,7 +800,6 @@ fn exact(
     prop: &mut Prop<'_>,
 ) -> Result<Verdict, QueryError> {
     let window_count = flight.window_count();
-    let hi_flight = epoch_span(phase, period, 0.0, flight.t_end()).1;
     prop.ensure(hi_flight)?;
     let top = hi_flight.min(prop.last);
     let model = prop.model;
