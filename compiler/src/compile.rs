@@ -115,39 +115,17 @@ pub fn flight_problem(spec: &ShieldSpec, d: [i32; 2]) -> FlightProblem {
     }
 }
 
-/// Stack for the Taylor-model engine, whose dense models (a `Dual<Tm>`
-/// Jacobian is 10 × 220 coefficients per entry) overflow the 2 MiB default
-/// of spawned threads; only the pages touched are committed.
-const TM_STACK: usize = 256 << 20;
-
-/// `tm::tube` on a thread of its own with [`TM_STACK`] bytes of stack, so
-/// that any caller's thread (rayon workers, test threads, the learner's
-/// online shield) can use the engine. A tube takes seconds; the spawn costs
-/// microseconds. If no such thread can be had, the Lohner engine's tube is
-/// returned instead (as sound, possibly unverified).
-fn tm_tube(prob: &FlightProblem, cfg: &CompileConfig) -> reach::Tube {
-    std::thread::scope(|s| {
-        std::thread::Builder::new()
-            .name("tm-tube".into())
-            .stack_size(TM_STACK)
-            .spawn_scoped(s, || tm::tube(prob, &cfg.tm))
-            .ok()
-            .and_then(|h| h.join().ok())
-    })
-    .unwrap_or_else(|| reach::tube(prob, &cfg.reach))
-}
-
 /// The tube of one flight by the configured engine.
 pub fn tube(prob: &FlightProblem, cfg: &CompileConfig) -> reach::Tube {
     match cfg.engine {
         Engine::Lohner => reach::tube(prob, &cfg.reach),
-        Engine::Taylor => tm_tube(prob, cfg),
+        Engine::Taylor => tm::tube(prob, &cfg.tm),
         Engine::Auto => {
             let first = reach::tube(prob, &cfg.reach);
             if first.status == crate::flight::Status::Verified {
                 return first;
             }
-            let second = tm_tube(prob, cfg);
+            let second = tm::tube(prob, &cfg.tm);
             if second.status == crate::flight::Status::Verified {
                 second
             } else {

@@ -387,7 +387,7 @@ pub fn deviation_box(poly: &[Tm; 9], hull: &[f64; 9]) -> [Iv; 9] {
 
 /// Optional per-step-end observer (for diagnostics): time, polynomial
 /// range box, zonotope hull.
-pub type Observer<'a> = &'a mut dyn FnMut(f64, &[Iv; 9], &[f64; 9]);
+pub type Observer<'a> = &'a mut (dyn FnMut(f64, &[Iv; 9], &[f64; 9]) + Send);
 
 /// Computes the sound tube of one flight (same contract as `reach::tube`).
 pub fn tube(prob: &FlightProblem, cfg: &TmConfig) -> Tube {
@@ -430,8 +430,38 @@ impl reach::Integrator for TmEngine<'_, '_> {
     }
 }
 
+/// Stack for the engine, whose dense models (a `Dual<Tm>` Jacobian is
+/// 10 × 220 coefficients per entry) overflow the 2 MiB default of spawned
+/// threads (rayon workers, test threads); only the pages touched are
+/// committed.
+const STACK: usize = 256 << 20;
+
 /// [`tube`] with an observer called at every step end.
+///
+/// The integration runs on a thread of its own with [`STACK`] bytes of
+/// stack, so that any caller's thread can use the engine; a tube takes
+/// seconds, the spawn microseconds. (If no thread can be had it runs on the
+/// caller's.)
 pub fn tube_observed(prob: &FlightProblem, cfg: &TmConfig, obs: Observer) -> Tube {
+    let mut obs = Some(obs);
+    let spawned = std::thread::scope(|s| {
+        let obs = &mut obs;
+        std::thread::Builder::new()
+            .name("tm-tube".into())
+            .stack_size(STACK)
+            .spawn_scoped(s, move || obs.take().map(|o| integrate(prob, cfg, o)))
+            .ok()
+            .map(|h| h.join())
+    });
+    match spawned {
+        Some(Ok(Some(tube))) => tube,
+        // The engine panicked: pass the panic on.
+        Some(Err(panic)) => std::panic::resume_unwind(panic),
+        _ => integrate(prob, cfg, obs.take().unwrap_or(&mut |_, _, _| {})),
+    }
+}
+
+fn integrate(prob: &FlightProblem, cfg: &TmConfig, obs: Observer) -> Tube {
     let mut eng = TmEngine {
         prob,
         cfg,
