@@ -30,9 +30,6 @@ fn main() {
     let t0 = std::time::Instant::now();
     let mut next = 0.0;
     let mut cfg = TmConfig::default();
-    if let Ok(v) = std::env::var("SHRINK") {
-        cfg.shrink_delta_max = v.parse().unwrap();
-    }
     if let Ok(v) = std::env::var("AFF") {
         cfg.affine_errors = v == "1";
     }
@@ -41,6 +38,9 @@ fn main() {
     }
     if let Ok(v) = std::env::var("GENS") {
         cfg.max_generators = v.parse().unwrap();
+    }
+    if let Ok(v) = std::env::var("JORD") {
+        cfg.jacobian_order = v.parse().unwrap();
     }
     if let Ok(v) = std::env::var("STEP") {
         cfg.step = v.parse().unwrap();

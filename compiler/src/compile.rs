@@ -31,8 +31,8 @@ pub enum Engine {
     /// First-order Lohner with zonotopes (`reach`): milliseconds per tube;
     /// proves guard boxes up to about 7% of MODEL.md's.
     Lohner,
-    /// Taylor models (`tm`): about 80 times slower; proves up to half of
-    /// MODEL.md's guard box.
+    /// Taylor models of degree 3 (`tm`): a few hundred times slower; proves
+    /// up to 60% of MODEL.md's guard box.
     Taylor,
     /// Lohner first; Taylor models only for the flights Lohner leaves
     /// unverified.

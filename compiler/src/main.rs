@@ -68,7 +68,7 @@ enum Cmd {
         #[arg(long)]
         step: Option<f64>,
         /// Reach engine: lohner (fast, small guard boxes), taylor (slow, up to
-        /// half of MODEL.md's guard) or auto (lohner, then taylor for the
+        /// 60% of MODEL.md's guard) or auto (lohner, then taylor for the
         /// flights lohner cannot verify). Recorded in the table's provenance.
         #[arg(long, value_enum, default_value_t = Engine::Auto)]
         engine: Engine,

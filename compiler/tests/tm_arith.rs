@@ -11,7 +11,7 @@ use rand_chacha::ChaCha8Rng;
 use shieldc::interval::Iv;
 use shieldc::model;
 use shieldc::scalar::Scalar;
-use shieldc::tm::poly::{Tm, KT, NM, NX};
+use shieldc::tm::poly::{Tm, KT, NM};
 
 fn random_tm(rng: &mut ChaCha8Rng, c0: f64, scale: f64, rem: f64) -> Tm {
     let mut t = Tm::constant(c0);
@@ -20,13 +20,7 @@ fn random_tm(rng: &mut ChaCha8Rng, c0: f64, scale: f64, rem: f64) -> Tm {
             if (m, k) == (0, 0) || rng.random_range(0.0..1.0) < 0.5 {
                 continue;
             }
-            let deg = if m == 0 {
-                0
-            } else if m <= NX {
-                1
-            } else {
-                2
-            };
+            let deg = shieldc::tm::poly::degree_of(m) as i32;
             let s = scale * 0.3f64.powi(deg + k as i32 - 1);
             t.set_coef(m, k, s * rng.random_range(-1.0..1.0));
         }
@@ -129,6 +123,68 @@ fn operations_enclose_pointwise() {
             }
             // Range encloses values.
             assert!(a.range().lo <= va + 1e-12 && va <= a.range().hi + 1e-12);
+        }
+    }
+}
+
+/// Lower-order models (`Tm::truncated`) and operations mixing orders still
+/// enclose: truncation moves the dropped terms into the remainder, and a
+/// mixed operation works at the lower order.
+#[test]
+fn lower_orders_enclose_pointwise() {
+    let mut rng = ChaCha8Rng::seed_from_u64(17);
+    for _ in 0..150 {
+        let (c1, c2) = (rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+        let a = random_tm(&mut rng, c1, 0.3, 0.01);
+        let b = random_tm(&mut rng, c2, 0.3, 0.01);
+        let pos = random_tm(&mut rng, 2.0, 0.2, 0.01);
+        for d in 0..shieldc::tm::poly::DEG {
+            let (at, bt) = (a.truncated(d), b.truncated(d));
+            assert_eq!(at.d as usize, d);
+            let ops: Vec<(&str, Tm)> = vec![
+                ("trunc", at),
+                ("mul", at * b),
+                ("mul2", a * bt),
+                ("add", a + bt),
+                ("sin", at.sin()),
+                ("cos", at.cos()),
+                ("atan", at.atan()),
+                ("sqrt", pos.truncated(d).sqrt()),
+                ("div", a / pos.truncated(d)),
+            ];
+            for (_, t) in &ops {
+                // Live coefficients only up to the order.
+                for m in 0..NM {
+                    if shieldc::tm::poly::degree_of(m) > t.d as usize {
+                        assert!((0..=KT).all(|k| t.coef(m, k) == 0.0));
+                    }
+                }
+            }
+            for _ in 0..30 {
+                let (xi, tau) = point(&mut rng);
+                let (ua, ub, up) = (
+                    rng.random_range(0.0..=1.0),
+                    rng.random_range(0.0..=1.0),
+                    rng.random_range(0.0..=1.0),
+                );
+                let va = value(&a, &xi, tau, ua);
+                let vb = value(&b, &xi, tau, ub);
+                let vp = value(&pos, &xi, tau, up);
+                for (name, res) in &ops {
+                    let truth = match *name {
+                        "trunc" => va,
+                        "mul" | "mul2" => va * vb,
+                        "add" => va + vb,
+                        "sin" => va.sin(),
+                        "cos" => va.cos(),
+                        "atan" => va.atan(),
+                        "sqrt" => vp.sqrt(),
+                        "div" => va / vp,
+                        _ => unreachable!(),
+                    };
+                    check(name, res, &xi, tau, truth);
+                }
+            }
         }
     }
 }

@@ -9,10 +9,11 @@
 //! step covering it, and (verified flights) that the state at `t*` lies in
 //! `Grd(d)`.
 //!
-//! Two initial boxes: the full thesis guard (the engine does not verify it;
-//! its partial tubes, up to where it stopped, must still be sound) and the
-//! guard scaled by 0.5 (the largest scale at which all 49 flights verify), where the
-//! whole flight and the final guard are checked.
+//! Two specs: the full thesis guard (the engine does not verify it; its
+//! partial tubes, up to where it stopped, must still be sound) and
+//! `grid4x4-tm-guard.toml`, 0.6 of it (the largest scale, in steps of 0.1, at
+//! which all 49 flights verify), where the whole flight and the final guard
+//! are checked.
 //!
 //! Setting `TM_TEST_SHRINK=0.02` shrinks every tube box about its centre by
 //! 2% of its half-width; the test must then fail (it does, also with
@@ -22,7 +23,7 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
-use shieldc::compile::flight_problem;
+use shieldc::compile::{flight_problem, guard_half_widths};
 use shieldc::flight::{Status, TubeStep};
 use shieldc::model::{self, Params, RefPoint};
 use shieldc::reach::FlightProblem;
@@ -185,9 +186,17 @@ fn check_flight(
 
 const DS: [[i32; 2]; 5] = [[0, 0], [0, 1], [1, 1], [3, 3], [-3, 2]];
 
+fn load(name: &str) -> shieldc::spec::ShieldSpec {
+    load_spec(
+        &Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../scenarios")
+            .join(name),
+    )
+    .unwrap()
+}
+
 fn spec() -> shieldc::spec::ShieldSpec {
-    load_spec(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/grid4x4-thesis-guard.toml"))
-        .unwrap()
+    load("grid4x4-thesis-guard.toml")
 }
 
 #[test]
@@ -208,18 +217,21 @@ fn tm_tubes_contain_sampled_flights_full_guard() {
 }
 
 #[test]
-fn tm_tubes_contain_sampled_flights_half_guard() {
-    let spec = spec();
+fn tm_tubes_contain_sampled_flights_tm_guard_spec() {
+    let spec = load("grid4x4-tm-guard.toml");
+    let full = guard_half_widths(&load("grid4x4-thesis-guard.toml"));
     for (k, d) in DS.iter().enumerate() {
-        let mut prob = flight_problem(&spec, *d);
-        prob.guard = prob.guard.map(|g| 0.5 * g);
+        let prob = flight_problem(&spec, *d);
+        for (g, f) in prob.guard.iter().zip(full.iter()) {
+            assert!((g - 0.6 * f).abs() < 1e-12);
+        }
         let (bad, n, status) = check_flight(
             &prob,
             &prob.guard.clone(),
             spec.grid.altitude,
             200 + k as u64,
         );
-        eprintln!("0.5 guard d={d:?}: {status:?}, {bad}/{n} samples outside or not in Grd at t*");
+        eprintln!("0.6 guard d={d:?}: {status:?}, {bad}/{n} samples outside or not in Grd at t*");
         assert!(n >= 1000);
         assert_eq!(status, Status::Verified, "d={d:?}");
         assert_eq!(bad, 0, "d={d:?}: {bad} of {n} samples leave the tube");

@@ -12,7 +12,7 @@
 //! E_k ⊆ { P_k(ξ) + z : ξ ∈ [-1,1]^9, z ∈ Z_k }
 //! ```
 //!
-//! with `P_k` a polynomial of degree ≤ 2 in `ξ` with double coefficients and
+//! with `P_k` a polynomial of degree ≤ 3 (`poly::DEG`) in `ξ` with double coefficients and
 //! `Z_k` a zero-centred zonotope holding every error committed so far
 //! (truncation, Lagrange remainders, rounding). One step `[t_k, t_k + h]`:
 //!
@@ -93,9 +93,11 @@ pub struct TmConfig {
     /// Propagate the errors with generators affine in `ξ` through a flow
     /// Jacobian affine in `ξ` (`affine.rs`); needs `tm_jacobian`.
     pub affine_errors: bool,
-    /// Absorb the error zonotope into the polynomial (shrink wrapping) when
-    /// that enlarges the domain by at most this relative amount; 0 = never.
-    pub shrink_delta_max: f64,
+    /// Order in `ξ` of the Taylor models on which the Jacobian is evaluated
+    /// (≤ `poly::DEG`). Only its part affine in `ξ` is kept, so a lower
+    /// order than the flow's costs little precision and saves most of the
+    /// `Dual<Tm>` arithmetic.
+    pub jacobian_order: usize,
 }
 
 impl Default for TmConfig {
@@ -106,7 +108,7 @@ impl Default for TmConfig {
             dyson_terms: 4,
             tm_jacobian: true,
             affine_errors: true,
-            shrink_delta_max: 0.0,
+            jacobian_order: 2,
         }
     }
 }
@@ -255,8 +257,12 @@ fn try_step(
         // that Taylor model (forward-mode AD over Tm): an enclosure of the
         // Jacobian along every such solution, pointwise in ξ.
         let rd = rf_tm.map(Dual::konst);
-        let xd: [Dual<Tm>; 9] =
-            core::array::from_fn(|i| Dual::var(x[i].add_iv(Iv::sym(zstep[i])), i));
+        let xd: [Dual<Tm>; 9] = core::array::from_fn(|i| {
+            Dual::var(
+                x[i].add_iv(Iv::sym(zstep[i])).truncated(cfg.jacobian_order),
+                i,
+            )
+        });
         let out = model::deviation_field(p, &rd, &xd);
         if cfg.affine_errors {
             let jt: [[Tm; 9]; 9] = core::array::from_fn(|i| out[i].d);
@@ -414,13 +420,6 @@ impl reach::Integrator for TmEngine<'_, '_> {
         self.gens = out.gens;
         affine::reduce(&mut self.gens, cfg.max_generators);
         self.hull = affine::hull(&self.gens);
-        if cfg.shrink_delta_max > 0.0 {
-            if let Some((np, err)) = shrink_wrap(&self.poly, &self.hull, cfg.shrink_delta_max) {
-                self.poly = np;
-                self.gens = (0..9).map(|i| AGen::axis(i, err[i])).collect();
-                self.hull = affine::hull(&self.gens);
-            }
-        }
         Ok(out.step)
     }
     fn deviation(&mut self, t: f64) -> [Iv; 9] {
@@ -471,103 +470,4 @@ fn integrate(prob: &FlightProblem, cfg: &TmConfig, obs: Observer) -> Tube {
         obs,
     };
     reach::drive(prob, cfg.step, 8, &mut eng)
-}
-
-/// Shrink wrapping (K. Makino & M. Berz, *Suppression of the wrapping effect
-/// by Taylor model-based verified integrators: long-term stabilization by
-/// shrink wrapping*, IJDEA 10(4), 2005): absorbs the error box `[-ζ, ζ]` into
-/// the polynomial by enlarging its domain.
-///
-/// Claim: if `q ≥ 1 + δ` as computed here, then for every `ξ ∈ [-1,1]^9`
-/// and `|z| ≤ ζ` there is `η ∈ [-q, q]^9` with `P(η) = P(ξ) + z`, so
-/// `P([-1,1]^9) + [-ζ, ζ] ⊆ P̃([-1,1]^9)` with `P̃(ξ) = P(q ξ)`.
-///
-/// Proof: `P` is quadratic, so `P(ξ + w) - P(ξ) = A(ξ + w/2) w` with
-/// `A(y) = DP(y) = L + H y`. With an approximate inverse `C` of `L`, the
-/// map `T(w) = C z + (I - C A(ξ + w/2)) w` has the solutions of
-/// `A(ξ + w/2) w = z` among its fixed points when `C` is invertible (it is:
-/// `‖I - C L‖ ≤ K < 1`). For `|w|∞ ≤ δ`, `|ξ + w/2| ≤ ρ = 1 + δ/2`, so
-/// `|T(w)|∞ ≤ ‖|C| ζ‖∞ + K δ` with `K ≥ ‖|I - C L| + ρ |C| R‖∞` and
-/// `R_ij = Σ_k |∂²P_i/∂ξ_j∂ξ_k|` (an entrywise bound of `|H y|/ρ`). If
-/// `‖|C| ζ‖∞ + K δ ≤ δ`, `T` maps the box `|w| ≤ δ` into itself and by
-/// Brouwer's theorem has a fixed point `w`; `η = ξ + w`.
-///
-/// Returns `P̃` and the rounding error of its coefficients (a box to carry
-/// in the error zonotope), or `None` if `δ > delta_max`.
-pub fn shrink_wrap(poly: &[Tm; 9], zeta: &[f64; 9], delta_max: f64) -> Option<([Tm; 9], [f64; 9])> {
-    use nalgebra::SMatrix;
-    type M = SMatrix<f64, 9, 9>;
-    let mut l = M::zeros();
-    let mut r = M::zeros();
-    for i in 0..9 {
-        for j in 0..9 {
-            l[(i, j)] = poly[i].coef(1 + j, 0);
-            let mut s = 0.0;
-            for k in 0..9 {
-                let c = poly[i].coef(Tm::quad_index(j, k), 0).abs();
-                s += if k == j { 2.0 * c } else { c };
-            }
-            r[(i, j)] = s * (1.0 + ERR);
-        }
-        // The model must be in ξ only, with no remainder.
-        for m in 0..poly::NM {
-            for k in 1..=poly::KT {
-                if poly[i].coef(m, k) != 0.0 {
-                    return None;
-                }
-            }
-        }
-        if poly[i].r.lo != 0.0 || poly[i].r.hi != 0.0 {
-            return None;
-        }
-    }
-    let c = l.try_inverse()?;
-    if !c.iter().all(|x| x.is_finite()) {
-        return None;
-    }
-    let ca = c.abs();
-    // |I - C L| with the rounding of the product (γ_9 |C||L| ≤ ERR |C||L|).
-    let icl = (M::identity() - c * l).abs() + ca * l.abs() * ERR;
-    let czeta = ca * nalgebra::SVector::<f64, 9>::from_column_slice(zeta);
-    let cz = czeta.max() * (1.0 + ERR);
-    let mut delta = cz;
-    for _ in 0..20 {
-        let rho = 1.0 + 0.5 * delta;
-        let e = icl + ca * r * (rho * (1.0 + ERR));
-        let k = e.row_iter().map(|row| row.sum()).fold(0.0f64, f64::max) * (1.0 + ERR);
-        if !(k < 1.0) {
-            return None;
-        }
-        let need = (cz + k * delta) * (1.0 + ERR);
-        if need <= delta {
-            break;
-        }
-        delta = ((cz / (1.0 - k)) * (1.0 + 1e-9)).max(delta * 1.01);
-        if !(delta <= delta_max) {
-            return None;
-        }
-    }
-    // Final check with the δ found.
-    let rho = 1.0 + 0.5 * delta;
-    let e = icl + ca * r * (rho * (1.0 + ERR));
-    let k = e.row_iter().map(|row| row.sum()).fold(0.0f64, f64::max) * (1.0 + ERR);
-    if !(k < 1.0 && (cz + k * delta) * (1.0 + ERR) <= delta && delta <= delta_max) {
-        return None;
-    }
-    let q = (1.0 + delta).next_up();
-    let q2 = q * q;
-    let mut out = *poly;
-    let mut err = [0.0f64; 9];
-    for i in 0..9 {
-        let mut s = 0.0;
-        for m in 1..poly::NM {
-            let v = poly[i].coef(m, 0);
-            // q² rounds (relative u) and v q² rounds: ≤ 3u |v| q².
-            let nv = if m <= 9 { v * q } else { v * q2 };
-            out[i].set_coef(m, 0, nv);
-            s += nv.abs();
-        }
-        err[i] = s * 1e-15 + TINY;
-    }
-    Some((out, err))
 }

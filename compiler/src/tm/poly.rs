@@ -1,6 +1,6 @@
 //! Taylor models in the 9 normalised initial variables `ξ ∈ [-1, 1]^9` and
-//! the normalised time of a step `τ ∈ [0, 1]`: a polynomial of degree ≤ 2
-//! in `ξ` and ≤ [`KT`] in `τ` with double coefficients, plus an interval
+//! the normalised time of a step `τ ∈ [0, 1]`: a polynomial of degree ≤
+//! [`DEG`] (= 3) in `ξ` and ≤ [`KT`] in `τ` with double coefficients, plus an interval
 //! remainder (Makino & Berz, *Taylor models and other validated functional
 //! inclusion methods*, Int. J. Pure Appl. Math. 4(4), 2003).
 //!
@@ -9,17 +9,19 @@
 //! `(ξ, τ)`. Every operation returns a `Tm` enclosing the exact real result
 //! of the operation applied to any functions enclosed by the operands:
 //!
-//! * products drop the monomials of `ξ`-degree > 2 or `τ`-degree > [`KT`]
-//!   and bound them with `|monomial| ≤ 1` on the domain;
+//! * products drop the monomials of `ξ`-degree above the model's order
+//!   (≤ [`DEG`]) or `τ`-degree > [`KT`] and bound them with `|monomial| ≤ 1`
+//!   on the domain (by products of coefficient norms per degree);
 //! * every coefficient is computed in round-to-nearest and its rounding
 //!   error, at most `γ_n Σ |terms|` (Higham, *Accuracy and Stability of
 //!   Numerical Algorithms*, Thm 3.5/§3.1) with `n ≤ 32` terms, is swept into
 //!   the remainder: the total is at most `ERR · |a|₁ |b|₁`;
 //! * intrinsic functions (`sin`, `cos`, `sqrt`, `atan`, `1/x`) are composed
 //!   by Taylor's theorem with the Lagrange remainder about the constant
-//!   coefficient `x₀`: `f(x₀ + δ) = f(x₀) + f'(x₀) δ + f''(x₀)/2 δ² +
-//!   f'''(ζ)/6 δ³` with `ζ` between `x₀` and `x₀ + δ`, hence
-//!   `ζ ∈ range(x)`; the coefficients `f^{(k)}(x₀)/k!` are enclosed in
+//!   coefficient `x₀` to the model's order `n`: `f(x₀ + δ) =
+//!   Σ_{k≤n} f^{(k)}(x₀)/k! δ^k + f^{(n+1)}(ζ)/(n+1)! δ^{n+1}` with `ζ`
+//!   between `x₀` and `x₀ + δ`, hence `ζ ∈ range(x)`; the coefficients are
+//!   enclosed in
 //!   interval arithmetic, their midpoints used and their radii swept into
 //!   the remainder (Makino & Berz 2003, §4).
 
@@ -34,14 +36,28 @@ use core::ops::{Add, Div, Mul, Neg, Sub};
 
 /// Number of `ξ` variables.
 pub const NX: usize = 9;
-/// Number of `ξ`-monomials of degree ≤ 2: 1 + 9 + 45.
-pub const NM: usize = 55;
+/// Highest total degree in `ξ` kept.
+pub const DEG: usize = 3;
+/// Number of `ξ`-monomials of degree ≤ [`DEG`]: `C(NX + DEG, DEG)`.
+pub const NM: usize = binom(NX + DEG, DEG);
 /// Highest power of `τ` kept.
 pub const KT: usize = 3;
 /// Coefficients per model.
 pub const NC: usize = NM * (KT + 1);
 
-/// Rounding-error factor of a coefficient (≥ γ_32 = 32u/(1-32u)).
+const fn binom(n: usize, k: usize) -> usize {
+    let mut r = 1;
+    let mut i = 0;
+    while i < k {
+        r = r * (n - i) / (i + 1);
+        i += 1;
+    }
+    r
+}
+
+/// Rounding-error factor of a coefficient (≥ γ_64 = 64u/(1-64u)): a
+/// coefficient of a product is a sum of at most `NX + 1` pairs of
+/// `ξ`-monomials times at most `KT + 1` pairs of `τ`-powers (≤ 40 terms).
 const ERR: f64 = 1e-14;
 /// Relative rounding error of a sum of ≤ 1000 non-negative doubles
 /// (≥ γ_1000 ≈ 1.1e-13).
@@ -49,53 +65,101 @@ const SUM: f64 = 1e-12;
 /// Absolute underflow allowance per operation.
 const TINY: f64 = 1e-290;
 
-/// Index of the monomial `ξ_i ξ_j` (`i ≤ j`).
-const fn qidx(i: usize, j: usize) -> usize {
-    // Row-major upper triangle after 1 + 9 entries.
-    let (i, j) = if i <= j { (i, j) } else { (j, i) };
-    10 + i * NX - i * (i + 1) / 2 + j
+/// The monomials of `ξ` in graded order: index 0 is `1`, `1 + i` is `ξ_i`,
+/// then the quadratic monomials `ξ_i ξ_j` (`i ≤ j`, lexicographic), then
+/// the cubic ones (`i ≤ j ≤ k`), and so on up to [`DEG`].
+struct Tables {
+    /// Exponent vector of each monomial.
+    exps: Vec<[u8; NX]>,
+    /// Total degree of each monomial.
+    deg: [u8; NM],
+    /// Are all exponents even (range `[0, 1]` on the domain)?
+    even: [bool; NM],
+    /// For each monomial `a`, the pairs `(b, a·b)` with `deg a + deg b ≤ DEG`.
+    partners: Vec<Vec<(u16, u16)>>,
 }
 
-/// `ξ`-degree of each monomial index.
-const fn degree(m: usize) -> usize {
-    if m == 0 {
-        0
-    } else if m <= NX {
-        1
-    } else {
-        2
+fn tables() -> &'static Tables {
+    use std::collections::HashMap;
+    use std::sync::OnceLock;
+    static T: OnceLock<Tables> = OnceLock::new();
+    T.get_or_init(|| {
+        // Non-decreasing index sequences of each degree, lexicographic.
+        let mut exps: Vec<[u8; NX]> = vec![[0; NX]];
+        let mut seqs: Vec<Vec<usize>> = vec![vec![]];
+        for _d in 1..=DEG {
+            let mut next = Vec::new();
+            for s in &seqs {
+                let lo = s.last().copied().unwrap_or(0);
+                for i in lo..NX {
+                    let mut t = s.clone();
+                    t.push(i);
+                    next.push(t);
+                }
+            }
+            for s in &next {
+                let mut e = [0u8; NX];
+                for &i in s {
+                    e[i] += 1;
+                }
+                exps.push(e);
+            }
+            seqs = next;
+        }
+        assert_eq!(exps.len(), NM);
+        let index: HashMap<[u8; NX], usize> =
+            exps.iter().enumerate().map(|(m, e)| (*e, m)).collect();
+        let mut deg = [0u8; NM];
+        let mut even = [false; NM];
+        for (m, e) in exps.iter().enumerate() {
+            deg[m] = e.iter().sum();
+            even[m] = e.iter().all(|x| x % 2 == 0);
+        }
+        let partners = (0..NM)
+            .map(|a| {
+                (0..NM)
+                    .filter(|&b| (deg[a] + deg[b]) as usize <= DEG)
+                    .map(|b| {
+                        let mut e = exps[a];
+                        for i in 0..NX {
+                            e[i] += exps[b][i];
+                        }
+                        (b as u16, index[&e] as u16)
+                    })
+                    .collect()
+            })
+            .collect();
+        Tables {
+            exps,
+            deg,
+            even,
+            partners,
+        }
+    })
+}
+
+// The intrinsics below have Taylor coefficients up to order 4.
+const _: () = assert!(DEG >= 1 && DEG <= 3);
+
+/// An enclosure of `x^n` (`x^0 = 1`).
+fn ipow(x: Iv, n: usize) -> Iv {
+    match n {
+        0 => Iv::point(1.0),
+        1 => x,
+        _ if n.is_multiple_of(2) => ipow(x, n / 2).sqr(),
+        _ => x * ipow(x, n - 1),
     }
 }
 
-/// Pairs `(α, β, α+β)` of monomial indices with total degree ≤ 2.
-struct Pairs {
-    v: Vec<(u8, u8, u8)>,
-    /// Is the quadratic monomial a square `ξ_i²` (range `[0, 1]`)?
-    square: [bool; NM],
+/// Total `ξ`-degree of monomial `m`.
+pub fn degree_of(m: usize) -> usize {
+    tables().deg[m] as usize
 }
 
-fn pairs() -> &'static Pairs {
-    use std::sync::OnceLock;
-    static P: OnceLock<Pairs> = OnceLock::new();
-    P.get_or_init(|| {
-        let mut v = Vec::new();
-        for a in 0..NM {
-            v.push((0u8, a as u8, a as u8));
-            if a != 0 {
-                v.push((a as u8, 0u8, a as u8));
-            }
-        }
-        for i in 0..NX {
-            for j in 0..NX {
-                v.push(((1 + i) as u8, (1 + j) as u8, qidx(i, j) as u8));
-            }
-        }
-        let mut square = [false; NM];
-        for i in 0..NX {
-            square[qidx(i, i)] = true;
-        }
-        Pairs { v, square }
-    })
+/// Index of the monomial with exponents `e` (`None` if its degree exceeds
+/// [`DEG`]).
+pub fn monomial_index(e: &[u8; NX]) -> Option<usize> {
+    tables().exps.iter().position(|x| x == e)
 }
 
 /// Hull of the Bernstein coefficients of `Σ_k c_k τ^k` (KT = 3) in f64,
@@ -117,10 +181,18 @@ fn up(x: f64) -> f64 {
 
 /// A Taylor model: coefficients `c[m * (KT+1) + k]` of `ξ^m τ^k` and an
 /// interval remainder.
+///
+/// `d ≤ DEG` is the model's truncation order: its coefficients of `ξ`-degree
+/// above `d` are zero, and operations on it keep only `ξ`-degree ≤ `d`
+/// (the lower of the operands' orders). A lower order is cheaper and looser;
+/// the engine uses it where only a low-order part of the result is used.
+/// Since monomials are in graded order, the live coefficients of an order-`d`
+/// model are a prefix of `c`, and loops stop there.
 #[derive(Clone, Copy, Debug)]
 pub struct Tm {
     pub c: [f64; NC],
     pub r: Iv,
+    pub d: u8,
 }
 
 #[inline]
@@ -128,12 +200,50 @@ const fn at(m: usize, k: usize) -> usize {
     m * (KT + 1) + k
 }
 
+/// Number of monomials of degree ≤ d: in graded order they are a prefix.
+#[inline]
+const fn nm(d: u8) -> usize {
+    binom(NX + d as usize, d as usize)
+}
+
 impl Tm {
     pub fn zero() -> Tm {
         Tm {
             c: [0.0; NC],
             r: Iv::point(0.0),
+            d: DEG as u8,
         }
+    }
+
+    /// The same functions as a model of order `min(d, self.d)`: the terms of
+    /// higher `ξ`-degree are bounded over the domain (as in
+    /// [`Tm::poly_range`]) and moved into the remainder.
+    pub fn truncated(&self, d: usize) -> Tm {
+        let d = d.min(self.d as usize);
+        let deg = &tables().deg;
+        let mut out = *self;
+        out.d = d as u8;
+        if d >= self.d as usize {
+            return out;
+        }
+        let mut high = Tm::zero();
+        let mut any = false;
+        for m in 0..NM {
+            if deg[m] as usize > d {
+                for k in 0..=KT {
+                    let v = out.c[at(m, k)];
+                    if v != 0.0 {
+                        high.c[at(m, k)] = v;
+                        out.c[at(m, k)] = 0.0;
+                        any = true;
+                    }
+                }
+            }
+        }
+        if any {
+            out.r = out.r + high.poly_range();
+        }
+        out
     }
     /// The exact constant `x`.
     pub fn constant(x: f64) -> Tm {
@@ -166,29 +276,19 @@ impl Tm {
     pub fn set_coef(&mut self, m: usize, k: usize, v: f64) {
         self.c[at(m, k)] = v;
     }
-    /// Index of `ξ_i ξ_j` for [`Tm::coef`].
-    pub fn quad_index(i: usize, j: usize) -> usize {
-        qidx(i, j)
-    }
 
     /// The polynomial part at a point (f64, not rigorous: for tests and
     /// diagnostics).
     pub fn eval(&self, xi: &[f64; NX], tau: f64) -> f64 {
-        let mut mono = [0.0f64; NM];
-        mono[0] = 1.0;
-        for i in 0..NX {
-            mono[1 + i] = xi[i];
-            for j in i..NX {
-                mono[qidx(i, j)] = xi[i] * xi[j];
-            }
-        }
+        let tb = tables();
         let mut s = 0.0;
         for m in 0..NM {
             let mut ct = 0.0;
             for k in (0..=KT).rev() {
                 ct = ct * tau + self.c[at(m, k)];
             }
-            s += ct * mono[m];
+            let mono: f64 = (0..NX).map(|i| xi[i].powi(tb.exps[m][i] as i32)).product();
+            s += ct * mono;
         }
         s
     }
@@ -202,28 +302,49 @@ impl Tm {
     /// then `ξ^m c(τ)` lies in `c(τ)·[0, 1]` (constant or square) or in
     /// `±max|c(τ)|`.
     pub fn poly_range(&self) -> Iv {
-        // In f64 with explicit error margins (cheaper than `Iv` ops): each
-        // Bernstein coefficient below is a sum of ≤ 4 terms with one
-        // rounded division, error ≤ 4u Σ_k |c_k|; the final sums have ≤ 55
-        // terms, error ≤ γ_55 Σ |terms|; both are below `ERR` times the
-        // stated sums.
-        let sq = &pairs().square;
+        self.scan(true).3
+    }
+
+    /// One pass over the live coefficients: `Σ_{deg_ξ = d} |c|` for
+    /// `d = 0..=DEG`, `Σ_m |c_{m,k}|` per τ power (both rounded up), which
+    /// `ξ`-monomial rows are not all zero, and (if `range`) the
+    /// [`Tm::poly_range`] enclosure (otherwise `ENTIRE`).
+    ///
+    /// Range: in f64 with explicit error margins (cheaper than `Iv` ops):
+    /// each Bernstein coefficient is a sum of ≤ 4 terms with one rounded
+    /// division, error ≤ 4u Σ_k |c_k| ≤ ERR Σ_k |c_k|; the final sums have
+    /// ≤ NM = 220 terms, error ≤ γ_220 Σ |terms| < SUM Σ |terms|.
+    fn scan(&self, range: bool) -> ([f64; DEG + 1], [f64; KT + 1], [bool; NM], Iv) {
+        let tb = tables();
+        let mut nd = [0.0f64; DEG + 1];
+        let mut nt = [0.0f64; KT + 1];
+        let mut nz = [false; NM];
         let (mut lo, mut hi, mut mag) = (0.0f64, 0.0f64, 0.0f64);
-        for m in 0..NM {
-            let cs = &self.c[at(m, 0)..at(m, 0) + KT + 1];
-            let (blo, bhi) = if cs[1..].iter().all(|&x| x == 0.0) {
-                if cs[0] == 0.0 {
-                    continue;
-                }
+        for m in 0..nm(self.d) {
+            let cs: [f64; KT + 1] = core::array::from_fn(|k| self.c[at(m, k)]);
+            let ab = cs.map(f64::abs);
+            let row = ab[0] + ab[1] + ab[2] + ab[3];
+            if row == 0.0 {
+                continue;
+            }
+            for k in 0..=KT {
+                nt[k] += ab[k];
+            }
+            nd[tb.deg[m] as usize] += row;
+            nz[m] = true;
+            if !range {
+                continue;
+            }
+            let (blo, bhi) = if cs[1] == 0.0 && cs[2] == 0.0 && cs[3] == 0.0 {
                 (cs[0], cs[0])
             } else {
-                let (blo, bhi) = bernstein_f64(cs);
-                let e = ERR * (cs[0].abs() + cs[1].abs() + cs[2].abs() + cs[3].abs());
+                let (blo, bhi) = bernstein_f64(&cs);
+                let e = ERR * row;
                 (blo - e, bhi + e)
             };
             let (l, h) = if m == 0 {
                 (blo, bhi)
-            } else if sq[m] {
+            } else if tb.even[m] {
                 (blo.min(0.0), bhi.max(0.0))
             } else {
                 let a = blo.abs().max(bhi.abs());
@@ -233,8 +354,19 @@ impl Tm {
             hi += h;
             mag += l.abs() + h.abs();
         }
-        let e = ERR * mag + TINY;
-        Iv::new((lo - e).next_down(), (hi + e).next_up())
+        let rg = if range {
+            let e = SUM * mag + TINY;
+            Iv::new((lo - e).next_down(), (hi + e).next_up())
+        } else {
+            Iv::ENTIRE
+        };
+        // Sums of ≤ NC = 880 non-negative terms: relative error ≤ γ_880 < SUM.
+        (
+            nd.map(|x| up(x * (1.0 + SUM))),
+            nt.map(|x| up(x * (1.0 + SUM))),
+            nz,
+            rg,
+        )
     }
 
     /// Enclosure of the model over the domain.
@@ -244,31 +376,6 @@ impl Tm {
 
     pub fn is_finite(&self) -> bool {
         self.r.is_finite() && self.c.iter().all(|x| x.is_finite())
-    }
-
-    /// `Σ_{deg_ξ = d} |c|` for d = 0, 1, 2, `Σ_m |c_{m,k}|` per τ power
-    /// (both rounded up), and which `ξ`-monomial rows are not all zero.
-    fn norms_nz(&self) -> ([f64; 3], [f64; KT + 1], [bool; NM]) {
-        let mut nd = [0.0f64; 3];
-        let mut nt = [0.0f64; KT + 1];
-        let mut nz = [false; NM];
-        for m in 0..NM {
-            let d = degree(m);
-            let mut row = 0.0;
-            for k in 0..=KT {
-                let a = self.c[at(m, k)].abs();
-                row += a;
-                nt[k] += a;
-            }
-            nd[d] += row;
-            nz[m] = row != 0.0;
-        }
-        // Sums of ≤ 220 non-negative terms: relative error ≤ γ_220 < SUM.
-        (
-            nd.map(|x| up(x * (1.0 + SUM))),
-            nt.map(|x| up(x * (1.0 + SUM))),
-            nz,
-        )
     }
 
     /// Value at `τ = 1` (a model in `ξ` only, stored with `k = 0`).
@@ -285,6 +392,7 @@ impl Tm {
             out.c[at(m, 0)] = s;
             err += a;
         }
+        out.d = self.d;
         out.r = self.r + Iv::sym(up(err * ERR) + TINY);
         out
     }
@@ -307,6 +415,7 @@ impl Tm {
                 }
             }
         }
+        out.d = self.d;
         // ∫_0^τ ρ(σ) dσ with ρ(σ) ∈ r and τ ∈ [0, 1] lies in hull(0, r).
         let ri = Iv::new(self.r.lo.min(0.0), self.r.hi.max(0.0));
         out.r = ri + Iv::sym(up(up(drop * (1.0 + SUM)) + err * ERR) + TINY);
@@ -317,7 +426,7 @@ impl Tm {
     fn scale_exact_err(&self, s: f64) -> Tm {
         let mut out = *self;
         let mut a = 0.0;
-        for x in out.c.iter_mut() {
+        for x in out.c[..nm(self.d) * (KT + 1)].iter_mut() {
             *x *= s;
             a += x.abs();
         }
@@ -340,37 +449,58 @@ impl Tm {
         (c0, d)
     }
 
-    /// Composition with a function `f` given `f(x₀)`, `f'(x₀)`,
-    /// `f''(x₀)/2` (enclosures) and an enclosure of `f'''(ζ)/6` over
-    /// `range(self)`.
-    fn compose(&self, f0: Iv, f1: Iv, f2: Iv, f3: Iv) -> Tm {
+    /// Composition with a function `f` given its Taylor coefficients:
+    /// `coef(k, X) ∋ f^{(k)}(x)/k!` for every `x ∈ X`. With `n` the model's
+    /// order, `f(x₀ + δ) = Σ_{k≤n} f^{(k)}(x₀)/k! δ^k + f^{(n+1)}(ζ)/(n+1)! δ^{n+1}`
+    /// (Taylor's theorem with the Lagrange remainder, pointwise, `ζ` in
+    /// [`Tm::lagrange_range`]).
+    fn compose(&self, coef: impl Fn(usize, Iv) -> Iv) -> Tm {
+        let n = self.d as usize;
+        let x0 = Iv::point(self.c[0]);
         let (_, d) = self.split_const();
         let dr = d.range();
-        let d2 = d * d;
-        let mut out = d.scale_exact_err(f1.mid()) + d2.scale_exact_err(f2.mid());
+        let f1 = coef(1, x0);
+        let mut out = d.scale_exact_err(f1.mid());
+        let f0 = coef(0, x0);
+        let mut dk = d;
+        let mut rad_terms = Iv::sym(f0.rad()) + Iv::sym(f1.rad()) * dr;
+        for k in 2..=n {
+            let fk = coef(k, x0);
+            dk = dk * d;
+            out = out + dk.scale_exact_err(fk.mid());
+            rad_terms = rad_terms + Iv::sym(fk.rad()) * ipow(dr, k);
+        }
+        // f0 + ... : c[0] of the sum is 0 (δ has no constant term, and
+        // neither have its powers), so setting it is exact.
         out.c[0] = f0.mid();
-        // f0 + ... : c[0] of the sum was 0, so setting it is exact.
-        let rad_terms = Iv::sym(f0.rad()) + Iv::sym(f1.rad()) * dr + Iv::sym(f2.rad()) * dr.sqr();
-        let cube = dr * dr.sqr();
-        out.r = out.r + rad_terms + f3 * cube;
+        let rem = coef(n + 1, self.lagrange_range());
+        out.r = out.r + rad_terms + rem * ipow(dr, n + 1);
         out
+    }
+
+    /// [`Tm::compose`] for a function given by its derivatives
+    /// `deriv(k, X) ∋ f^{(k)}(x)`, `x ∈ X`.
+    fn compose_derivs(&self, deriv: impl Fn(usize, Iv) -> Iv) -> Tm {
+        // k! is an exact small integer.
+        let fact = |k: usize| (1..=k).map(|i| i as f64).product::<f64>();
+        self.compose(|k, x| deriv(k, x) / Iv::point(fact(k)))
     }
 
     /// `1 / self`, requiring `range(self)` to exclude 0.
     pub fn recip(&self) -> Tm {
-        let x0 = Iv::point(self.c[0]);
         let x = self.lagrange_range();
         if !(x.lo > 0.0 || x.hi < 0.0) || !self.is_finite() {
             return Tm::entire();
         }
-        let one = Iv::point(1.0);
-        let f0 = one / x0;
-        let f1 = -(f0 * f0);
-        let f2 = f0 * f0 * f0;
-        // f'''/6 = -1/x⁴
-        let x2 = x.sqr();
-        let f3 = -(one / (x2 * x2));
-        self.compose(f0, f1, f2, f3)
+        // (1/x)^{(k)}/k! = (-1)^k / x^{k+1}.
+        self.compose(|k, x| {
+            let v = Iv::point(1.0) / ipow(x, k + 1);
+            if k % 2 == 1 {
+                -v
+            } else {
+                v
+            }
+        })
     }
 
     /// Where the Lagrange point `ζ` (between `x₀` and every value) lies:
@@ -390,9 +520,13 @@ impl Add for Tm {
     type Output = Tm;
     #[inline]
     fn add(self, o: Tm) -> Tm {
+        if self.d != o.d {
+            let d = self.d.min(o.d) as usize;
+            return self.truncated(d) + o.truncated(d);
+        }
         let mut out = self;
         let mut a = 0.0f64;
-        for i in 0..NC {
+        for i in 0..nm(self.d) * (KT + 1) {
             out.c[i] += o.c[i];
             a += out.c[i].abs();
         }
@@ -415,7 +549,7 @@ impl Neg for Tm {
     #[inline]
     fn neg(self) -> Tm {
         let mut out = self;
-        for x in out.c.iter_mut() {
+        for x in out.c[..nm(self.d) * (KT + 1)].iter_mut() {
             *x = -*x;
         }
         out.r = -self.r;
@@ -426,51 +560,72 @@ impl Neg for Tm {
 impl Mul for Tm {
     type Output = Tm;
     fn mul(self, o: Tm) -> Tm {
-        let pr = pairs();
+        if self.d != o.d {
+            let d = self.d.min(o.d) as usize;
+            return self.truncated(d) * o.truncated(d);
+        }
+        let dm = self.d as usize;
+        let tb = tables();
         let mut out = Tm::zero();
-        let (na, ta, nza) = self.norms_nz();
-        let (nb, tb, nzb) = o.norms_nz();
-        // Kept monomials: ξ-degree ≤ 2 and τ-degree ≤ KT.
-        for &(a, b, g) in pr.v.iter() {
-            let (a, b, g) = (a as usize, b as usize, g as usize);
-            if !nza[a] || !nzb[b] {
+        out.d = self.d;
+        let zero = |r: Iv| r.lo == 0.0 && r.hi == 0.0;
+        // Ranges are needed only against a non-zero remainder.
+        let (na, ta, nza, rng_a) = self.scan(!zero(o.r));
+        let (nb, tb_, nzb, rng_b) = o.scan(!zero(self.r));
+        // Kept monomials: ξ-degree ≤ d and τ-degree ≤ KT (partners are in
+        // graded order, so the product's degree never decreases).
+        for a in 0..nm(dm as u8) {
+            if !nza[a] {
                 continue;
             }
-            let ra = &self.c[at(a, 0)..at(a, 0) + KT + 1];
-            let rb = &o.c[at(b, 0)..at(b, 0) + KT + 1];
-            let dst = &mut out.c[at(g, 0)..at(g, 0) + KT + 1];
-            for k in 0..=KT {
-                let x = ra[k];
-                if x == 0.0 {
+            let ra: [f64; KT + 1] = core::array::from_fn(|k| self.c[at(a, k)]);
+            for &(b, g) in &tb.partners[a] {
+                let (b, g) = (b as usize, g as usize);
+                if tb.deg[g] as usize > dm {
+                    break;
+                }
+                if !nzb[b] {
                     continue;
                 }
-                for l in 0..=(KT - k) {
-                    dst[k + l] += x * rb[l];
+                let rb = &o.c[at(b, 0)..at(b, 0) + KT + 1];
+                let dst = &mut out.c[at(g, 0)..at(g, 0) + KT + 1];
+                for k in 0..=KT {
+                    let x = ra[k];
+                    if x == 0.0 {
+                        continue;
+                    }
+                    for l in 0..=(KT - k) {
+                        dst[k + l] += x * rb[l];
+                    }
                 }
             }
         }
-        // Dropped: ξ-degree 3 or 4 (|monomial| ≤ 1) ...
-        let drop_x = na[1] * nb[2] + na[2] * nb[1] + na[2] * nb[2];
+        // Dropped: ξ-degree > d (|monomial| ≤ 1) ...
+        let mut drop_x = 0.0;
+        for da in 0..=dm {
+            for db in (dm + 1 - da)..=dm {
+                drop_x += na[da] * nb[db];
+            }
+        }
         // ... and τ-degree > KT.
         let mut drop_t = 0.0;
         for k in 0..=KT {
             for l in (KT + 1 - k)..=KT {
-                drop_t += ta[k] * tb[l];
+                drop_t += ta[k] * tb_[l];
             }
         }
         // Σ|c| = Σ_d na[d] (each already rounded up); round the sum up.
-        let l1a = up((na[0] + na[1] + na[2]) * (1.0 + SUM));
-        let l1b = up((nb[0] + nb[1] + nb[2]) * (1.0 + SUM));
+        let l1a = up(na.iter().sum::<f64>() * (1.0 + SUM));
+        let l1b = up(nb.iter().sum::<f64>() * (1.0 + SUM));
         let round = l1a * l1b * ERR;
         let drop = up(up(up(drop_x + drop_t) * (1.0 + ERR)) + round) + TINY;
         // Remainders: (A + ra)(B + rb) - AB = A rb + ra B + ra rb.
-        let zero = |r: Iv| r.lo == 0.0 && r.hi == 0.0;
         let mut r = self.r * o.r + Iv::sym(drop);
         if !zero(o.r) {
-            r = r + self.poly_range() * o.r;
+            r = r + rng_a * o.r;
         }
         if !zero(self.r) {
-            r = r + self.r * o.poly_range();
+            r = r + self.r * rng_b;
         }
         out.r = r;
         if !out.r.is_finite() {
@@ -507,47 +662,51 @@ impl Scalar for Tm {
         Tm::constant(x)
     }
     fn sin(self) -> Tm {
-        let x0 = Iv::point(self.c[0]);
-        let s = x0.sin();
-        let c = x0.cos();
-        let f3 = -(self.lagrange_range().cos()) / Iv::point(6.0);
-        self.compose(s, c, -(s / Iv::point(2.0)), f3)
+        // sin^{(k)} = sin, cos, -sin, -cos, ... (period 4).
+        let d = |k: usize, x: Iv| match k % 4 {
+            0 => x.sin(),
+            1 => x.cos(),
+            2 => -x.sin(),
+            _ => -x.cos(),
+        };
+        self.compose_derivs(d)
     }
     fn cos(self) -> Tm {
-        let x0 = Iv::point(self.c[0]);
-        let s = x0.sin();
-        let c = x0.cos();
-        let f3 = self.lagrange_range().sin() / Iv::point(6.0);
-        self.compose(c, -s, -(c / Iv::point(2.0)), f3)
+        let d = |k: usize, x: Iv| match k % 4 {
+            0 => x.cos(),
+            1 => -x.sin(),
+            2 => -x.cos(),
+            _ => x.sin(),
+        };
+        self.compose_derivs(d)
     }
     fn sqrt(self) -> Tm {
         let x = self.lagrange_range();
         if !(x.lo > 0.0) || !self.is_finite() {
             return Tm::entire();
         }
-        let x0 = Iv::point(self.c[0]);
-        let s = x0.sqrt();
-        let f1 = Iv::point(0.5) / s;
-        let f2 = -(Iv::point(1.0) / (Iv::point(8.0) * x0 * s));
-        // f''' = (3/8) x^{-5/2}; /6 → x^{-5/2}/16.
-        let sx = x.sqrt();
-        let f3 = Iv::point(1.0) / (Iv::point(16.0) * x.sqr() * sx);
-        self.compose(s, f1, f2, f3)
+        // sqrt^{(k)}(x)/k! = C(1/2, k) x^{1/2 - k}, C(1/2, k) exact dyadics.
+        const BIN: [f64; 5] = [1.0, 0.5, -0.125, 0.0625, -0.0390625];
+        self.compose(|k, x| Iv::point(BIN[k]) * (x.sqrt() / ipow(x, k)))
     }
     fn atan(self) -> Tm {
         if !self.is_finite() {
             return Tm::entire();
         }
-        let x0 = Iv::point(self.c[0]);
         let one = Iv::point(1.0);
-        let q = one + x0.sqr();
-        let f1 = one / q;
-        let f2 = -(x0 / q.sqr());
-        // f''' = (6x² - 2)/(1+x²)³; /6 → (3x² - 1)/(3 (1+x²)³).
-        let x = self.lagrange_range();
-        let qx = one + x.sqr();
-        let f3 = (Iv::point(3.0) * x.sqr() - one) / (Iv::point(3.0) * qx * qx.sqr());
-        self.compose(x0.atan(), f1, f2, f3)
+        // atan^{(k)}(x)/k!, q = 1 + x²: 1/q, -x/q², (3x² - 1)/(3q³),
+        // x(1 - x²)/q⁴.
+        let coef = |k: usize, x: Iv| {
+            let q = one + x.sqr();
+            match k {
+                0 => x.atan(),
+                1 => one / q,
+                2 => -(x / q.sqr()),
+                3 => (Iv::point(3.0) * x.sqr() - one) / (Iv::point(3.0) * q * q.sqr()),
+                _ => x * (one - x.sqr()) / q.sqr().sqr(),
+            }
+        };
+        self.compose(coef)
     }
     fn scale(self, c: f64) -> Tm {
         self.scale_exact_err(c)
@@ -559,14 +718,23 @@ mod tests {
     use super::*;
 
     #[test]
-    fn quad_index_is_a_bijection() {
-        let mut seen = [false; NM];
+    fn monomial_tables_are_consistent() {
+        let t = tables();
+        assert_eq!(t.exps[0], [0; NX]);
         for i in 0..NX {
-            for j in i..NX {
-                let q = qidx(i, j);
-                assert!((10..NM).contains(&q));
-                assert!(!seen[q]);
-                seen[q] = true;
+            assert_eq!(degree_of(1 + i), 1);
+            assert_eq!(t.exps[1 + i][i], 1);
+        }
+        for m in 1..NM {
+            assert!(t.deg[m - 1] <= t.deg[m], "graded order");
+            assert_eq!(monomial_index(&t.exps[m]), Some(m));
+        }
+        // Products of partners multiply exponents.
+        for a in 0..NM {
+            for &(b, g) in &t.partners[a] {
+                for i in 0..NX {
+                    assert_eq!(t.exps[a][i] + t.exps[b as usize][i], t.exps[g as usize][i]);
+                }
             }
         }
     }
