@@ -18,6 +18,7 @@ use crate::footprint::{self, FootprintConfig};
 use crate::model::{Leg, Params};
 use crate::reach::{self, FlightProblem, ReachConfig};
 use crate::spec::ShieldSpec;
+use crate::split::{self, SplitConfig};
 use crate::symmetry;
 use crate::tm::{self, TmConfig};
 use rayon::prelude::*;
@@ -45,6 +46,9 @@ pub struct CompileConfig {
     pub engine: Engine,
     pub reach: ReachConfig,
     pub tm: TmConfig,
+    /// Subdivision of the initial box for the Taylor-model engine (`split`);
+    /// `max_pieces = 1` (the default) computes one tube per flight.
+    pub split: SplitConfig,
     /// Longest footprint window (s).
     pub max_window: f64,
     /// Compute one tube per mirror class and mirror it (exact; see
@@ -58,6 +62,7 @@ impl Default for CompileConfig {
             engine: Engine::Auto,
             reach: ReachConfig::default(),
             tm: TmConfig::default(),
+            split: SplitConfig::default(),
             max_window: 0.25,
             symmetry: true,
         }
@@ -117,15 +122,22 @@ pub fn flight_problem(spec: &ShieldSpec, d: [i32; 2]) -> FlightProblem {
 
 /// The tube of one flight by the configured engine.
 pub fn tube(prob: &FlightProblem, cfg: &CompileConfig) -> reach::Tube {
+    let taylor = || {
+        if cfg.split.max_pieces > 1 {
+            split::tube(prob, &cfg.tm, &cfg.split).0
+        } else {
+            tm::tube(prob, &cfg.tm)
+        }
+    };
     match cfg.engine {
         Engine::Lohner => reach::tube(prob, &cfg.reach),
-        Engine::Taylor => tm::tube(prob, &cfg.tm),
+        Engine::Taylor => taylor(),
         Engine::Auto => {
             let first = reach::tube(prob, &cfg.reach);
             if first.status == crate::flight::Status::Verified {
                 return first;
             }
-            let second = tm::tube(prob, &cfg.tm);
+            let second = taylor();
             if second.status == crate::flight::Status::Verified {
                 second
             } else {

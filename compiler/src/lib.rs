@@ -19,6 +19,7 @@ pub mod query;
 pub mod reach;
 pub mod scalar;
 pub mod spec;
+pub mod split;
 pub mod symmetry;
 pub mod table;
 pub mod tm;

@@ -72,6 +72,13 @@ enum Cmd {
         /// flights lohner cannot verify). Recorded in the table's provenance.
         #[arg(long, value_enum, default_value_t = Engine::Auto)]
         engine: Engine,
+        /// Let the Taylor-model engine cut the initial box of a flight it
+        /// cannot verify into up to this many pieces (1: never). Needed for
+        /// guards above 60% of MODEL.md's, and slow: MODEL.md's own guard
+        /// takes of the order of a hundred pieces per flight. Recorded in the
+        /// table's provenance.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=100_000))]
+        max_pieces: u32,
     },
     /// Show what a table holds (read from the file).
     Inspect {
@@ -235,12 +242,14 @@ fn run(cli: Cli) -> Result<(), Fail> {
             threads,
             step,
             engine,
+            max_pieces,
         } => {
             let s = load_spec(&spec)?;
             let mut cfg = CompileConfig {
                 engine,
                 ..CompileConfig::default()
             };
+            cfg.split.max_pieces = max_pieces as usize;
             if let Some(h) = step {
                 if !(h.is_finite() && h > 0.0 && h <= 0.1) {
                     return Err(Fail::Input(format!(

@@ -525,31 +525,92 @@ pub(crate) fn drive(
     prob: &FlightProblem,
     step: f64,
     max_halvings: u32,
+    min_end: f64,
     eng: &mut impl Integrator,
 ) -> Tube {
-    let big_t = prob.leg.duration;
-    let t_limit = big_t + prob.settle_max;
+    match drive_span(prob, step, max_halvings, &Span::whole(min_end), eng) {
+        Driven::Done(t) => t,
+        // No pause was asked for.
+        Driven::Paused { .. } => unreachable!("drive: paused without a pause point"),
+    }
+}
+
+/// Which part of a flight [`drive_span`] integrates: from grid point
+/// `start_k` (time `start_t`), until the flight ends or, if `pause_k` is
+/// given, until grid point `pause_k` is reached.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Span {
+    pub(crate) start_k: u64,
+    pub(crate) start_t: f64,
+    pub(crate) pause_k: Option<u64>,
+    /// `t*` is not looked for before this time.
+    pub(crate) min_end: f64,
+}
+
+impl Span {
+    pub(crate) fn whole(min_end: f64) -> Span {
+        Span {
+            start_k: 0,
+            start_t: 0.0,
+            pause_k: None,
+            min_end,
+        }
+    }
+}
+
+/// How a [`drive_span`] ended.
+#[derive(Clone, Debug)]
+pub(crate) enum Driven {
+    /// The flight's verdict (and tube, from `start_t`).
+    Done(Tube),
+    /// Grid point `k` (time `t`) reached without a verdict; the engine holds
+    /// the set there.
+    Paused {
+        k: u64,
+        t: f64,
+        steps: Vec<TubeStep>,
+        max_hw: f64,
+    },
+}
+
+/// The step grid of [`drive`]: `n_before` equal steps up to `T` exactly,
+/// then `step`. Returns the time of grid point `k`.
+pub(crate) fn grid_time(big_t: f64, step: f64, k: u64) -> f64 {
     let n_before = (big_t / step).ceil().max(1.0) as u64;
     let h_before = big_t / n_before as f64;
+    if k < n_before {
+        k as f64 * h_before
+    } else if k == n_before {
+        big_t
+    } else {
+        big_t + (k - n_before) as f64 * step
+    }
+}
+
+/// [`drive`] over a [`Span`].
+pub(crate) fn drive_span(
+    prob: &FlightProblem,
+    step: f64,
+    max_halvings: u32,
+    span: &Span,
+    eng: &mut impl Integrator,
+) -> Driven {
+    let big_t = prob.leg.duration;
+    let t_limit = big_t + prob.settle_max;
     let mut steps = Vec::new();
     let mut max_hw = prob.guard[0].max(prob.guard[1]);
-    let done = |status, t_end, steps, max_hw| Tube {
-        status,
-        t_end,
-        steps,
-        max_half_width_xy: max_hw,
+    let done = |status, t_end, steps, max_hw| {
+        Driven::Done(Tube {
+            status,
+            t_end,
+            steps,
+            max_half_width_xy: max_hw,
+        })
     };
-    let mut t = 0.0f64;
-    let mut k: u64 = 0;
+    let mut t = span.start_t;
+    let mut k: u64 = span.start_k;
     loop {
-        // Step grid: n_before equal steps up to T exactly, then `step`.
-        let t1 = if k + 1 < n_before {
-            (k + 1) as f64 * h_before
-        } else if k + 1 == n_before {
-            big_t
-        } else {
-            big_t + (k + 1 - n_before) as f64 * step
-        };
+        let t1 = grid_time(big_t, step, k + 1);
         // Sub-steps from t to t1, halving on failure.
         let mut h = t1 - t;
         let mut fails = 0;
@@ -583,7 +644,7 @@ pub(crate) fn drive(
             return done(Status::Unverified(Unverified::Diverged), t, steps, max_hw);
         }
         max_hw = max_hw.max(dbox[0].mag()).max(dbox[1].mag());
-        if t >= big_t {
+        if t >= big_t && t >= span.min_end {
             if dbox
                 .iter()
                 .zip(prob.guard.iter())
@@ -594,6 +655,14 @@ pub(crate) fn drive(
             if t >= t_limit {
                 return done(Status::Unverified(Unverified::NotSettled), t, steps, max_hw);
             }
+        }
+        if span.pause_k == Some(k) {
+            return Driven::Paused {
+                k,
+                t,
+                steps,
+                max_hw,
+            };
         }
     }
 }
@@ -634,6 +703,7 @@ pub fn tube(prob: &FlightProblem, cfg: &ReachConfig) -> Tube {
         prob,
         cfg.step,
         12,
+        0.0,
         &mut Lohner {
             prob,
             cfg,

@@ -26,8 +26,9 @@ use rayon::prelude::*;
 use shieldc::compile::{flight_problem, guard_half_widths};
 use shieldc::flight::{Status, TubeStep};
 use shieldc::model::{self, Params, RefPoint};
-use shieldc::reach::FlightProblem;
+use shieldc::reach::{FlightProblem, Tube};
 use shieldc::spec::load_spec;
+use shieldc::split::{self, SplitConfig};
 use shieldc::tm::{self, TmConfig};
 use std::path::Path;
 
@@ -105,6 +106,17 @@ fn check_flight(
     seed: u64,
 ) -> (usize, usize, Status) {
     let tube = tm::tube(prob, &TmConfig::default());
+    check_tube(prob, &tube, guard0, alt, seed)
+}
+
+/// Checks every sample against a given tube of the flight.
+fn check_tube(
+    prob: &FlightProblem,
+    tube: &Tube,
+    guard0: &[f64; 9],
+    alt: f64,
+    seed: u64,
+) -> (usize, usize, Status) {
     let steps = &tube.steps;
     assert!(!steps.is_empty());
     // Steps cover [0, t_end] without gaps.
@@ -236,4 +248,34 @@ fn tm_tubes_contain_sampled_flights_tm_guard_spec() {
         assert_eq!(status, Status::Verified, "d={d:?}");
         assert_eq!(bad, 0, "d={d:?}: {bad} of {n} samples leave the tube");
     }
+}
+
+/// Subdivision (`split`): at 0.8 of the thesis guard one Taylor-model tube
+/// cannot verify the flight to (0, 1); cut into pieces (merged once they
+/// have contracted) it can, and the union tube must hold every sampled
+/// flight from the whole box. With too small a budget it fails closed.
+#[test]
+fn split_tubes_contain_sampled_flights() {
+    let spec = spec();
+    let mut prob = flight_problem(&spec, [0, 1]);
+    prob.guard = prob.guard.map(|g| 0.8 * g);
+    let cfg = TmConfig::default();
+    assert_ne!(tm::tube(&prob, &cfg).status, Status::Verified);
+    let small = SplitConfig {
+        max_pieces: 2,
+        ..SplitConfig::default()
+    };
+    assert_ne!(split::tube(&prob, &cfg, &small).0.status, Status::Verified);
+    let big = SplitConfig {
+        max_pieces: 64,
+        ..SplitConfig::default()
+    };
+    let (tube, st) = split::tube(&prob, &cfg, &big);
+    eprintln!("split 0.8 guard: {:?}, {st:?}", tube.status);
+    assert_eq!(tube.status, Status::Verified);
+    assert!(st.pieces > 1 && st.merged_at.is_some(), "{st:?}");
+    let (bad, n, _) = check_tube(&prob, &tube, &prob.guard.clone(), spec.grid.altitude, 300);
+    eprintln!("split 0.8 guard: {bad}/{n} samples outside or not in Grd at t*");
+    assert!(n >= 1000);
+    assert_eq!(bad, 0, "{bad} of {n} samples leave the tube");
 }

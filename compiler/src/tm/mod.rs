@@ -400,74 +400,166 @@ pub fn tube(prob: &FlightProblem, cfg: &TmConfig) -> Tube {
     tube_observed(prob, cfg, &mut |_, _, _| {})
 }
 
-/// The Taylor-model engine's state for [`reach::drive`]: the polynomial
-/// part of the set and its error zonotope.
-struct TmEngine<'a, 'o> {
-    prob: &'a FlightProblem,
-    cfg: &'a TmConfig,
+/// The Taylor-model set at a step end: the polynomial part and its error
+/// zonotope. Plain data, so a flight can be paused at a grid point and
+/// resumed (`split`).
+#[derive(Clone, Debug)]
+pub struct TmState {
     poly: [Tm; 9],
     gens: Vec<AGen>,
     /// Box hull of the error zonotope, kept in step with `gens`.
     hull: [f64; 9],
+}
+
+impl TmState {
+    /// The set `init`, exactly (its models carry the rounding gaps).
+    pub fn from_box(init: &InitBox) -> TmState {
+        TmState {
+            poly: core::array::from_fn(|i| init.model(i)),
+            gens: Vec::new(),
+            hull: [0.0; 9],
+        }
+    }
+    /// A box enclosing the set: `range(P) + box(Z)`.
+    pub fn deviation_box(&self) -> [Iv; 9] {
+        deviation_box(&self.poly, &self.hull)
+    }
+}
+
+/// The Taylor-model engine for [`reach::drive`].
+struct TmEngine<'a, 'o> {
+    prob: &'a FlightProblem,
+    cfg: &'a TmConfig,
+    st: TmState,
     obs: Observer<'o>,
 }
 
 impl reach::Integrator for TmEngine<'_, '_> {
     fn step(&mut self, t0: f64, t1: f64) -> Result<TubeStep, StepFail> {
         let cfg = self.cfg;
-        let out = try_step(self.prob, cfg, &self.poly, &self.gens, &self.hull, t0, t1)?;
-        self.poly = out.poly;
-        self.gens = out.gens;
-        affine::reduce(&mut self.gens, cfg.max_generators);
-        self.hull = affine::hull(&self.gens);
+        let st = &mut self.st;
+        let out = try_step(self.prob, cfg, &st.poly, &st.gens, &st.hull, t0, t1)?;
+        st.poly = out.poly;
+        st.gens = out.gens;
+        affine::reduce(&mut st.gens, cfg.max_generators);
+        st.hull = affine::hull(&st.gens);
         Ok(out.step)
     }
     fn deviation(&mut self, t: f64) -> [Iv; 9] {
-        let dbox = deviation_box(&self.poly, &self.hull);
-        (self.obs)(t, &dbox, &self.hull);
+        let dbox = self.st.deviation_box();
+        (self.obs)(t, &dbox, &self.st.hull);
         dbox
     }
 }
 
 /// Stack for the engine, whose dense models (a `Dual<Tm>` Jacobian is
-/// 10 × 220 coefficients per entry) overflow the 2 MiB default of spawned
+/// 10 × 880 coefficients per entry) overflow the 2 MiB default of spawned
 /// threads (rayon workers, test threads); only the pages touched are
 /// committed.
 const STACK: usize = 256 << 20;
 
-/// [`tube`] with an observer called at every step end.
-///
-/// The integration runs on a thread of its own with [`STACK`] bytes of
-/// stack, so that any caller's thread can use the engine; a tube takes
-/// seconds, the spawn microseconds. (If no thread can be had it runs on the
-/// caller's.)
-pub fn tube_observed(prob: &FlightProblem, cfg: &TmConfig, obs: Observer) -> Tube {
-    let mut obs = Some(obs);
+/// Runs `f` on a thread of its own with [`STACK`] bytes of stack, so that
+/// any caller's thread can use the engine; a tube takes seconds, the spawn
+/// microseconds. (If no thread can be had it runs on the caller's.) A panic
+/// in `f` is passed on.
+fn on_big_stack<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    let mut f = Some(f);
     let spawned = std::thread::scope(|s| {
-        let obs = &mut obs;
+        let f = &mut f;
         std::thread::Builder::new()
             .name("tm-tube".into())
             .stack_size(STACK)
-            .spawn_scoped(s, move || obs.take().map(|o| integrate(prob, cfg, o)))
+            .spawn_scoped(s, move || f.take().map(|f| f()))
             .ok()
             .map(|h| h.join())
     });
     match spawned {
-        Some(Ok(Some(tube))) => tube,
-        // The engine panicked: pass the panic on.
+        Some(Ok(Some(r))) => r,
         Some(Err(panic)) => std::panic::resume_unwind(panic),
-        _ => integrate(prob, cfg, obs.take().unwrap_or(&mut |_, _, _| {})),
+        _ => (f.take().expect("the closure did not run"))(),
     }
 }
 
-fn integrate(prob: &FlightProblem, cfg: &TmConfig, obs: Observer) -> Tube {
-    let mut eng = TmEngine {
-        prob,
-        cfg,
-        poly: core::array::from_fn(|i| Tm::xi(i, 0.0, prob.guard[i])),
-        gens: Vec::new(),
-        hull: [0.0f64; 9],
-        obs,
+/// [`tube`] with an observer called at every step end.
+pub fn tube_observed(prob: &FlightProblem, cfg: &TmConfig, obs: Observer) -> Tube {
+    let whole = InitBox {
+        lo: prob.guard.map(|g| -g),
+        hi: prob.guard,
     };
-    reach::drive(prob, cfg.step, 8, &mut eng)
+    tube_from(prob, cfg, &whole, 0.0, obs)
+}
+
+/// A sub-box `[lo, hi]` of `Grd(origin)`, in deviation coordinates (state
+/// order): a piece of a subdivided initial set. Pieces cut at the same
+/// double tile the box exactly, whatever the rounding of the cut.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct InitBox {
+    pub lo: [f64; 9],
+    pub hi: [f64; 9],
+}
+
+impl InitBox {
+    /// The model `c + h ξ + r` of component `i`, enclosing `[lo, hi]` for
+    /// `ξ ∈ [-1, 1]`: `c`, `h` the rounded midpoint and radius, `r` (computed
+    /// in outward-rounded intervals) the gaps rounding may leave at the ends.
+    fn model(&self, i: usize) -> Tm {
+        let (lo, hi) = (self.lo[i], self.hi[i]);
+        let c = 0.5 * lo + 0.5 * hi;
+        let h = 0.5 * hi - 0.5 * lo;
+        let mut t = Tm::xi(i, c, h);
+        let (ci, hi_) = (Iv::point(c), Iv::point(h));
+        let gap_lo = Iv::point(lo) - (ci - hi_);
+        let gap_hi = Iv::point(hi) - (ci + hi_);
+        t.r = Iv::new(gap_lo.lo.min(0.0), gap_hi.hi.max(0.0));
+        t
+    }
+    /// The box `[lo, hi]` of an interval vector.
+    pub fn of(b: &[Iv; 9]) -> InitBox {
+        InitBox {
+            lo: b.map(|x| x.lo),
+            hi: b.map(|x| x.hi),
+        }
+    }
+}
+
+/// The tube from the piece `init` of the initial set, ending at the first
+/// checked time `t* ≥ max(T(d), min_end)` at which the enclosure lies in
+/// `Grd(d)` (same grid and rules as [`tube`], which is the whole box with
+/// `min_end = 0`).
+pub fn tube_from(
+    prob: &FlightProblem,
+    cfg: &TmConfig,
+    init: &InitBox,
+    min_end: f64,
+    obs: Observer,
+) -> Tube {
+    on_big_stack(move || {
+        let mut eng = TmEngine {
+            prob,
+            cfg,
+            st: TmState::from_box(init),
+            obs,
+        };
+        reach::drive(prob, cfg.step, 8, min_end, &mut eng)
+    })
+}
+
+/// Integrates the set `st` over `span` (grid of `cfg.step`); returns how it
+/// ended and the set at its end.
+pub(crate) fn run_span(
+    prob: &FlightProblem,
+    cfg: &TmConfig,
+    st: TmState,
+    span: &reach::Span,
+) -> (reach::Driven, TmState) {
+    on_big_stack(move || {
+        let mut eng = TmEngine {
+            prob,
+            cfg,
+            st,
+            obs: &mut |_, _, _| {},
+        };
+        let out = reach::drive_span(prob, cfg.step, 8, span, &mut eng);
+        (out, eng.st)
+    })
 }

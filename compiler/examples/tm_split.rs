@@ -1,0 +1,34 @@
+//! Subdivided Taylor-model tubes (`split::tube`) on one flight of a spec:
+//! verdict, pieces, tubes computed, time.
+//! Usage: tm_split SPEC.toml dr dc [max_pieces] [fraction]
+fn main() {
+    let a: Vec<String> = std::env::args().collect();
+    let spec = shieldc::spec::load_spec(std::path::Path::new(&a[1])).expect("spec");
+    let dr: i32 = a[2].parse().unwrap();
+    let dc: i32 = a[3].parse().unwrap();
+    let maxp: usize = a.get(4).and_then(|s| s.parse().ok()).unwrap_or(64);
+    let frac: f64 = a.get(5).and_then(|s| s.parse().ok()).unwrap_or(1.0);
+    let mut prob = shieldc::compile::flight_problem(&spec, [dr, dc]);
+    prob.guard = prob.guard.map(|g| g * frac);
+    let t0 = std::time::Instant::now();
+    let mut cfg = shieldc::split::SplitConfig {
+        max_pieces: maxp,
+        ..Default::default()
+    };
+    if let Ok(v) = std::env::var("MERGE") {
+        let m: Vec<f64> = v.split(',').map(|x| x.parse().unwrap()).collect();
+        cfg.merge_at = core::array::from_fn(|i| m[i.min(m.len() - 1)]);
+    }
+    let (tube, st) = shieldc::split::tube(&prob, &shieldc::tm::TmConfig::default(), &cfg);
+    println!(
+        "{:?} t*={:.3} steps={} max_hw_xy={:.3} pieces={} runs={} merged_at={:?} time={:.1}s",
+        tube.status,
+        tube.t_end,
+        tube.steps.len(),
+        tube.max_half_width_xy,
+        st.pieces,
+        st.runs,
+        st.merged_at,
+        t0.elapsed().as_secs_f64()
+    );
+}
