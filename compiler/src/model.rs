@@ -310,10 +310,19 @@ pub fn deviation_field<S: Scalar>(p: &Params, rf: &RefPoint<S>, e: &[S; 9]) -> [
     ]
 }
 
-/// The reference state `x_ref(t)` (f64).
-pub fn reference_state(rf: &RefPoint<f64>) -> [f64; 9] {
+/// The reference state `x_ref(t)`, in any scalar (f64 for simulation,
+/// intervals for a step's tube box).
+pub fn reference_state<S: Scalar>(rf: &RefPoint<S>) -> [S; 9] {
     [
-        rf.pos[0], rf.pos[1], rf.pos[2], rf.vel[0], rf.vel[1], rf.vel[2], rf.phi_d, rf.theta_d, 0.0,
+        rf.pos[0],
+        rf.pos[1],
+        rf.pos[2],
+        rf.vel[0],
+        rf.vel[1],
+        rf.vel[2],
+        rf.phi_d,
+        rf.theta_d,
+        S::cst(0.0),
     ]
 }
 

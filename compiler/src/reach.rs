@@ -341,17 +341,42 @@ fn zono_hull(gens: &[[f64; 9]]) -> [f64; 9] {
 /// Girard's reduction: box the generators with the smallest
 /// `‖g‖₁ - ‖g‖∞` until at most `max` remain.
 fn reduce(gens: &mut Vec<[f64; 9]>, max: usize) {
+    girard(
+        gens,
+        max,
+        |g| g.map(f64::abs),
+        zono_hull,
+        |i, r| {
+            let mut g = [0.0; 9];
+            g[i] = r;
+            g
+        },
+    );
+}
+
+/// Girard's order reduction (A. Girard, HSCC 2005) for any generator type:
+/// keeps the `max - 9` generators with the largest `‖m‖₁ - ‖m‖∞` (`m` the
+/// generator's magnitude vector over all its parameters) and replaces the
+/// others by the axis-aligned box `hull` of them (an enclosure). Scores are
+/// computed once; the order is total and deterministic (score descending,
+/// then original index).
+pub(crate) fn girard<G: Copy>(
+    gens: &mut Vec<G>,
+    max: usize,
+    mag: impl Fn(&G) -> [f64; 9],
+    hull: impl Fn(&[G]) -> [f64; 9],
+    axis: impl Fn(usize, f64) -> G,
+) {
     if gens.len() <= max {
         return;
     }
     let keep = max.saturating_sub(9);
-    let score = |g: &[f64; 9]| {
-        let l1: f64 = g.iter().map(|x| x.abs()).sum();
-        let li = g.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+    let score = |g: &G| {
+        let m = mag(g);
+        let l1: f64 = m.iter().sum();
+        let li = m.iter().fold(0.0f64, |a, x| a.max(*x));
         l1 - li
     };
-    // Scores computed once; deterministic total order: score descending,
-    // then original index.
     let mut scored: Vec<(f64, usize)> = gens
         .iter()
         .enumerate()
@@ -362,15 +387,13 @@ fn reduce(gens: &mut Vec<[f64; 9]>, max: usize) {
             .unwrap_or(core::cmp::Ordering::Equal)
             .then(a.1.cmp(&b.1))
     });
-    let idx: Vec<usize> = scored.into_iter().map(|(_, i)| i).collect();
-    let kept: Vec<[f64; 9]> = idx[..keep].iter().map(|&i| gens[i]).collect();
-    let boxed = zono_hull(&idx[keep..].iter().map(|&i| gens[i]).collect::<Vec<_>>());
+    let kept: Vec<G> = scored[..keep].iter().map(|&(_, i)| gens[i]).collect();
+    let boxed: Vec<G> = scored[keep..].iter().map(|&(_, i)| gens[i]).collect();
+    let b = hull(&boxed);
     *gens = kept;
-    for i in 0..9 {
-        if boxed[i] > 0.0 {
-            let mut g = [0.0; 9];
-            g[i] = boxed[i];
-            gens.push(g);
+    for (i, &r) in b.iter().enumerate() {
+        if r > 0.0 {
+            gens.push(axis(i, r));
         }
     }
 }
@@ -464,17 +487,7 @@ fn try_step(
     }
     let m = flow_jacobian(&jac, h, cfg.dyson_terms).ok_or(StepFail::Retry)?;
     // Tube over the step: reference over the step plus S.
-    let xr = [
-        rf.pos[0],
-        rf.pos[1],
-        rf.pos[2],
-        rf.vel[0],
-        rf.vel[1],
-        rf.vel[2],
-        rf.phi_d,
-        rf.theta_d,
-        Iv::point(0.0),
-    ];
+    let xr = model::reference_state(&rf);
     let mut lo = [0.0; 9];
     let mut hi = [0.0; 9];
     for i in 0..9 {

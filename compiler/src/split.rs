@@ -70,7 +70,7 @@ pub struct SplitConfig {
     /// hull of their enclosures), earliest first; only those before `T(d)`
     /// are tried. Once the set has contracted, one model carries it on
     /// much more cheaply than the pieces.
-    pub merge_at: [f64; 3],
+    pub merge_at: [f64; 4],
 }
 
 impl Default for SplitConfig {
@@ -79,7 +79,7 @@ impl Default for SplitConfig {
     fn default() -> Self {
         SplitConfig {
             max_pieces: 1,
-            merge_at: [2.0, 3.0, 4.0],
+            merge_at: [2.0, 2.5, 3.0, 4.0],
         }
     }
 }

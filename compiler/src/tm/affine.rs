@@ -231,36 +231,7 @@ pub fn propagate(gens: &[AGen], m: &AffM) -> (Vec<AGen>, [f64; 9]) {
     (out, res)
 }
 
-/// Girard's reduction for affine generators: box the ones with the
-/// smallest `‖mag‖₁ - ‖mag‖∞` until at most `max` remain.
+/// Girard's reduction for affine generators (`reach::girard`).
 pub fn reduce(gens: &mut Vec<AGen>, max: usize) {
-    if gens.len() <= max {
-        return;
-    }
-    let keep = max.saturating_sub(9);
-    let score = |g: &AGen| {
-        let m = g.mag();
-        let l1: f64 = m.iter().sum();
-        let li = m.iter().fold(0.0f64, |a, x| a.max(*x));
-        l1 - li
-    };
-    let mut scored: Vec<(f64, usize)> = gens
-        .iter()
-        .enumerate()
-        .map(|(i, g)| (score(g), i))
-        .collect();
-    scored.sort_by(|a, b| {
-        b.0.partial_cmp(&a.0)
-            .unwrap_or(core::cmp::Ordering::Equal)
-            .then(a.1.cmp(&b.1))
-    });
-    let kept: Vec<AGen> = scored[..keep].iter().map(|&(_, i)| gens[i]).collect();
-    let boxed: Vec<AGen> = scored[keep..].iter().map(|&(_, i)| gens[i]).collect();
-    let b = hull(&boxed);
-    *gens = kept;
-    for i in 0..9 {
-        if b[i] > 0.0 {
-            gens.push(AGen::axis(i, b[i]));
-        }
-    }
+    crate::reach::girard(gens, max, AGen::mag, hull, AGen::axis);
 }

@@ -304,17 +304,7 @@ fn try_step(
     };
     let m = affine::flow(&jac, h, cfg.dyson_terms, c).ok_or(StepFail::Retry)?;
     // Tube over the step.
-    let xr = [
-        rf.pos[0],
-        rf.pos[1],
-        rf.pos[2],
-        rf.vel[0],
-        rf.vel[1],
-        rf.vel[2],
-        rf.phi_d,
-        rf.theta_d,
-        Iv::point(0.0),
-    ];
+    let xr = model::reference_state(&rf);
     let mut lo = [0.0; 9];
     let mut hi = [0.0; 9];
     for i in 0..9 {
