@@ -298,6 +298,14 @@ fn run(cli: Cli) -> Result<(), Fail> {
                     if b.existed { " (already built)" } else { "" }
                 );
                 say!("{}", b.path.display());
+                if b.verified < b.flights && cfg.split.max_pieces == 1 && engine != Engine::Lohner {
+                    eprintln!(
+                        "note: {} flights are unverified (the shield refuses them); \
+                         `--max-pieces 1000` lets the Taylor-model engine subdivide their \
+                         initial box (MODEL.md's guard: 49/49 on 4x4, about 30 min on 2 cores)",
+                        b.flights - b.verified
+                    );
+                }
             }
             Ok(())
         }
