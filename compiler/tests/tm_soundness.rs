@@ -279,3 +279,38 @@ fn split_tubes_contain_sampled_flights() {
     assert!(n >= 1000);
     assert_eq!(bad, 0, "{bad} of {n} samples leave the tube");
 }
+
+/// MODEL.md's own guard, the whole 4×4 table, subdivided: every flight
+/// verified, and sampled flights of five displacements inside their tubes.
+/// Takes about 25 minutes on two cores, so it is not part of the default
+/// suite: `cargo test --release -p shieldc --test tm_soundness -- --ignored`.
+#[test]
+#[ignore = "about 25 minutes on two cores"]
+fn thesis_guard_all_flights_verified_with_subdivision() {
+    use shieldc::compile::{compile_flights, CompileConfig};
+    let spec = spec();
+    let mut cfg = CompileConfig::default();
+    cfg.split.max_pieces = 1000;
+    let flights = compile_flights(&spec, &cfg, &|| {});
+    assert_eq!(flights.len(), 49);
+    assert!(flights.iter().all(|f| f.verified()));
+    for (k, d) in DS.iter().enumerate() {
+        let f = flights.iter().find(|f| f.d == *d).unwrap();
+        let prob = flight_problem(&spec, *d);
+        let tube = Tube {
+            status: f.status,
+            t_end: f.t_end,
+            steps: f.steps.clone(),
+            max_half_width_xy: 0.0,
+        };
+        let (bad, n, _) = check_tube(
+            &prob,
+            &tube,
+            &prob.guard.clone(),
+            spec.grid.altitude,
+            400 + k as u64,
+        );
+        eprintln!("thesis guard d={d:?}: {bad}/{n} samples outside or not in Grd at t*");
+        assert_eq!(bad, 0, "d={d:?}");
+    }
+}
