@@ -14,6 +14,14 @@
 //! width and the errors' self-amplification like its square, so halving the
 //! widest dimension of a failing piece cuts both sharply, while the set's
 //! own motion (which one tube handled at 60% of the guard) is unchanged.
+//!
+//! Merging: the pieces are paused at a few grid points (`merge_at`, before
+//! `T(d)`); at each, one tube is tried from the box hull of every piece's
+//! enclosure there. The hull contains every solution at that instant, so
+//! this is a flight started from a box, and if it verifies, the tube is the
+//! pieces' union up to that instant followed by it. Once the set has
+//! contracted (about 3 s into a flight at MODEL.md's guard) this replaces
+//! ~100 pieces by one and makes long flights cost little more than short.
 
 use crate::flight::{Status, TubeStep, Unverified};
 use crate::reach::{self, Driven, FlightProblem, Span, Tube};
