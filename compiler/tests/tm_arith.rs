@@ -45,6 +45,16 @@ fn value(t: &Tm, xi: &[f64; 9], tau: f64, u: f64) -> f64 {
     t.eval(xi, tau) + t.r.lo + u * (t.r.hi - t.r.lo)
 }
 
+/// A random point of the domain and, for each model, the value at it of a
+/// function it encloses (remainder drawn at random); also the first model's
+/// remainder draw, for operations that need the same function again.
+fn sample(rng: &mut ChaCha8Rng, ts: [&Tm; 3]) -> ([f64; 9], f64, [f64; 3], f64) {
+    let (xi, tau) = point(rng);
+    let u: [f64; 3] = core::array::from_fn(|_| rng.random_range(0.0..=1.0));
+    let v = core::array::from_fn(|i| value(ts[i], &xi, tau, u[i]));
+    (xi, tau, v, u[0])
+}
+
 fn check(name: &str, res: &Tm, xi: &[f64; 9], tau: f64, truth: f64) {
     let p = res.eval(xi, tau);
     let slack = 1e-12 * (1.0 + p.abs() + truth.abs());
@@ -80,15 +90,7 @@ fn operations_enclose_pointwise() {
             ("int", a.integrate_tau()),
         ];
         for _ in 0..40 {
-            let (xi, tau) = point(&mut rng);
-            let (ua, ub, up) = (
-                rng.random_range(0.0..=1.0),
-                rng.random_range(0.0..=1.0),
-                rng.random_range(0.0..=1.0),
-            );
-            let va = value(&a, &xi, tau, ua);
-            let vb = value(&b, &xi, tau, ub);
-            let vp = value(&pos, &xi, tau, up);
+            let (xi, tau, [va, vb, vp], ua) = sample(&mut rng, [&a, &b, &pos]);
             for (name, res) in &ops {
                 let truth = match *name {
                     "add" => va + vb,
@@ -161,15 +163,7 @@ fn lower_orders_enclose_pointwise() {
                 }
             }
             for _ in 0..30 {
-                let (xi, tau) = point(&mut rng);
-                let (ua, ub, up) = (
-                    rng.random_range(0.0..=1.0),
-                    rng.random_range(0.0..=1.0),
-                    rng.random_range(0.0..=1.0),
-                );
-                let va = value(&a, &xi, tau, ua);
-                let vb = value(&b, &xi, tau, ub);
-                let vp = value(&pos, &xi, tau, up);
+                let (xi, tau, [va, vb, vp], _) = sample(&mut rng, [&a, &b, &pos]);
                 for (name, res) in &ops {
                     let truth = match *name {
                         "trunc" => va,
