@@ -20,8 +20,18 @@ pub trait Scalar:
     + Div<Output = Self>
     + Neg<Output = Self>
 {
+    /// Division by a non-constant `b` is multiplication by a reciprocal
+    /// computed from `b` alone (Taylor models: `a / b = a · (1/b)`). The
+    /// quotient rule of [`Dual`] then computes that reciprocal once, not
+    /// once per partial derivative, with identical results.
+    const DIV_BY_RECIP: bool = false;
     /// The exact double `x` as a constant.
     fn cst(x: f64) -> Self;
+    /// `1 / self` (with `DIV_BY_RECIP`, what `a / self` multiplies by).
+    #[inline]
+    fn recip(self) -> Self {
+        Self::cst(1.0) / self
+    }
     fn sin(self) -> Self;
     fn cos(self) -> Self;
     fn sqrt(self) -> Self;
@@ -243,6 +253,19 @@ impl<S: Scalar> Div for Dual<S> {
                 d: self.d.map(|x| x / o.v),
                 konst: false,
             },
+            _ if S::DIV_BY_RECIP => {
+                // Here `q` was `self.v * r`: the same `r` for every part.
+                let r = o.v.recip();
+                let mut d = self.d;
+                for (x, y) in d.iter_mut().zip(o.d) {
+                    *x = (*x - q * y) * r;
+                }
+                Dual {
+                    v: q,
+                    d,
+                    konst: false,
+                }
+            }
             _ => {
                 let mut d = self.d;
                 for (x, y) in d.iter_mut().zip(o.d) {

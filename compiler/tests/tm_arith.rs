@@ -10,8 +10,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use shieldc::interval::Iv;
 use shieldc::model;
+use shieldc::scalar::Dual;
 use shieldc::scalar::Scalar;
-use shieldc::tm::poly::{Tm, KT, NM};
+use shieldc::tm::poly::{Tm, Tm2, TmN, KT, NC2, NM};
 
 fn random_tm(rng: &mut ChaCha8Rng, c0: f64, scale: f64, rem: f64) -> Tm {
     let mut t = Tm::constant(c0);
@@ -55,7 +56,7 @@ fn sample(rng: &mut ChaCha8Rng, ts: [&Tm; 3]) -> ([f64; 9], f64, [f64; 3], f64) 
     (xi, tau, v, u[0])
 }
 
-fn check(name: &str, res: &Tm, xi: &[f64; 9], tau: f64, truth: f64) {
+fn check<const N: usize>(name: &str, res: &TmN<N>, xi: &[f64; 9], tau: f64, truth: f64) {
     let p = res.eval(xi, tau);
     let slack = 1e-12 * (1.0 + p.abs() + truth.abs());
     assert!(
@@ -177,6 +178,106 @@ fn lower_orders_enclose_pointwise() {
                         _ => unreachable!(),
                     };
                     check(name, res, &xi, tau, truth);
+                }
+            }
+        }
+    }
+}
+
+/// Models in the compact storage of order ≤ 2 (`Tm2`, the Jacobian's):
+/// narrowing keeps the functions, and every operation on them encloses.
+#[test]
+fn compact_storage_encloses_pointwise() {
+    let mut rng = ChaCha8Rng::seed_from_u64(23);
+    for _ in 0..150 {
+        let (c1, c2) = (rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+        let a = random_tm(&mut rng, c1, 0.3, 0.01);
+        let b = random_tm(&mut rng, c2, 0.3, 0.01);
+        let pos = random_tm(&mut rng, 2.0, 0.2, 0.01);
+        for d in [1, 2, 3] {
+            let (an, bn, pn): (Tm2, Tm2, Tm2) = (a.narrow(d), b.narrow(d), pos.narrow(d));
+            assert_eq!(an.d as usize, d.min(2));
+            let ops: Vec<(&str, Tm2)> = vec![
+                ("narrow", an),
+                ("mul", an * bn),
+                ("add", an + bn),
+                ("sub", an - bn),
+                ("sin", an.sin()),
+                ("cos", an.cos()),
+                ("atan", an.atan()),
+                ("sqrt", pn.sqrt()),
+                ("div", an / pn),
+                ("recip", pn.recip()),
+            ];
+            for _ in 0..30 {
+                let (xi, tau, [va, vb, vp], _) = sample(&mut rng, [&a, &b, &pos]);
+                for (name, res) in &ops {
+                    let truth = match *name {
+                        "narrow" => va,
+                        "mul" => va * vb,
+                        "add" => va + vb,
+                        "sub" => va - vb,
+                        "sin" => va.sin(),
+                        "cos" => va.cos(),
+                        "atan" => va.atan(),
+                        "sqrt" => vp.sqrt(),
+                        "div" => va / vp,
+                        "recip" => 1.0 / vp,
+                        _ => unreachable!(),
+                    };
+                    check(name, res, &xi, tau, truth);
+                }
+            }
+        }
+    }
+}
+
+/// The quotient rule computes one reciprocal for all partial derivatives
+/// of Taylor models: the same models, bit for bit, as dividing each.
+#[test]
+fn dual_quotient_shares_the_reciprocal() {
+    let mut rng = ChaCha8Rng::seed_from_u64(29);
+    for _ in 0..20 {
+        let mut num = Dual::var(random_tm(&mut rng, 0.4, 0.3, 0.01), 0);
+        let mut den = Dual::var(random_tm(&mut rng, 2.0, 0.2, 0.01), 1);
+        for j in 2..9 {
+            num.d[j] = random_tm(&mut rng, 0.1, 0.1, 0.001);
+            den.d[j] = random_tm(&mut rng, -0.1, 0.1, 0.001);
+        }
+        let q = num / den;
+        let v = num.v / den.v;
+        assert_eq!(q.v.c, v.c);
+        assert_eq!((q.v.r.lo, q.v.r.hi), (v.r.lo, v.r.hi));
+        for j in 0..9 {
+            let dj = (num.d[j] - v * den.d[j]) / den.v;
+            assert_eq!(q.d[j].c, dj.c, "partial {j}");
+            assert_eq!((q.d[j].r.lo, q.d[j].r.hi), (dj.r.lo, dj.r.hi));
+        }
+    }
+}
+
+/// The Jacobian of the deviation field on compact models (what `tm` bounds
+/// the error propagation with) encloses the f64 Jacobian at sampled states.
+#[test]
+fn field_jacobian_on_compact_models_encloses() {
+    let p = model::Params::default();
+    let leg = model::Leg::new(&p, [0.0, 0.0, 10.0], [30.0, -20.0, 10.0]);
+    let guard = [1.0, 1.0, 0.5, 0.5, 0.5, 0.5, 0.1, 0.1, 0.1];
+    let mut rng = ChaCha8Rng::seed_from_u64(31);
+    for &(t0, h) in &[(0.0, 0.02), (3.0, 0.02), (leg.duration + 1.0, 0.05)] {
+        let rf = shieldc::tm::reference_tm(&p, &leg, t0, h);
+        let rd = rf.map(|t| Dual::konst(t.narrow::<NC2>(2)));
+        let xd: [Dual<Tm2>; 9] =
+            core::array::from_fn(|i| Dual::var(Tm::xi(i, 0.0, guard[i]).narrow::<NC2>(2), i));
+        let jac = model::deviation_field(&p, &rd, &xd);
+        for _ in 0..300 {
+            let (xi, tau) = point(&mut rng);
+            let rff = model::reference(&p, &leg, t0 + h * tau).map(Dual::konst);
+            let e: [Dual<f64>; 9] = core::array::from_fn(|i| Dual::var(guard[i] * xi[i], i));
+            let je = model::deviation_field(&p, &rff, &e);
+            for i in 0..9 {
+                for j in 0..9 {
+                    check("jacobian", &jac[i].d[j], &xi, tau, je[i].d[j]);
                 }
             }
         }

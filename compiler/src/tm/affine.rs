@@ -25,7 +25,7 @@
 //!   `(Σ_i |A_i|)(|G| 1) + R (|g| + |G| 1)` and boxed.
 
 use super::lohner::{ERR, M9, TINY};
-use super::poly::Tm;
+use super::poly::TmN;
 
 /// An interval matrix depending affinely on `ξ`: `a0 + Σ ξ_i ai[i] ± r`.
 #[derive(Clone, Debug)]
@@ -65,7 +65,7 @@ impl AffM {
     /// From Taylor models `J_ij(ξ, τ)`: constant and `ξ`-linear coefficients
     /// at `τ⁰` kept, everything else (τ-dependence, quadratic terms,
     /// remainder) bounded by the range of the rest.
-    pub fn from_tms(j: &[[Tm; 9]; 9]) -> Option<AffM> {
+    pub fn from_tms<const N: usize>(j: &[[TmN<N>; 9]; 9]) -> Option<AffM> {
         let mut out = AffM {
             a0: M9::zeros(),
             ai: [M9::zeros(); 9],

@@ -166,7 +166,7 @@ impl Tm {
 /// (in `ξ`): returns `x` with the solution in `x` for all `(ξ, τ)`.
 pub fn tm_step(p: &Params, rf: &RefPoint<Tm>, p0: &[Tm; 9], h: f64) -> Option<[Tm; 9]> {
     let mut x = *p0;
-    for _ in 0..(poly::KT + 2) {
+    for _ in 0..poly::KT {
         x = strip(&picard(p, rf, p0, &x, h));
     }
     // Candidate remainder from one more application.
@@ -201,6 +201,43 @@ pub fn tm_step(p: &Params, rf: &RefPoint<Tm>, p0: &[Tm; 9], h: f64) -> Option<[T
         w = core::array::from_fn(|i| d[i].hull(winf[i]));
     }
     None
+}
+
+/// `D_e F` along every solution from the step's Taylor model `x` grown by
+/// the error box `zstep`, as models of order `order` in storage `N`.
+enum FieldJacobian {
+    Full(Box<[[Tm; 9]; 9]>),
+    Low(Box<[[poly::Tm2; 9]; 9]>),
+}
+
+impl FieldJacobian {
+    fn affine(&self) -> Option<AffM> {
+        match self {
+            FieldJacobian::Full(j) => AffM::from_tms(j),
+            FieldJacobian::Low(j) => AffM::from_tms(j),
+        }
+    }
+    fn range(&self, i: usize, j: usize) -> Iv {
+        match self {
+            FieldJacobian::Full(m) => m[i][j].range(),
+            FieldJacobian::Low(m) => m[i][j].range(),
+        }
+    }
+}
+
+/// Forward-mode AD over Taylor models in storage of `N` coefficients.
+fn field_jacobian<const N: usize>(
+    p: &Params,
+    rf_tm: &RefPoint<Tm>,
+    x: &[Tm; 9],
+    zstep: &[f64; 9],
+    order: usize,
+) -> [[poly::TmN<N>; 9]; 9] {
+    let rd = rf_tm.map(|t| Dual::konst(t.narrow::<N>(order)));
+    let xd: [Dual<poly::TmN<N>>; 9] =
+        core::array::from_fn(|i| Dual::var(x[i].add_iv(Iv::sym(zstep[i])).narrow::<N>(order), i));
+    let out = model::deviation_field(p, &rd, &xd);
+    core::array::from_fn(|i| out[i].d)
 }
 
 struct StepOut {
@@ -256,17 +293,25 @@ fn try_step(
         // t0 + hτ, in x(ξ, τ) + [Y]|z| ⊆ x(ξ, τ) + zstep: evaluate D_e F on
         // that Taylor model (forward-mode AD over Tm): an enclosure of the
         // Jacobian along every such solution, pointwise in ξ.
-        let rd = rf_tm.map(Dual::konst);
-        let xd: [Dual<Tm>; 9] = core::array::from_fn(|i| {
-            Dual::var(
-                x[i].add_iv(Iv::sym(zstep[i])).truncated(cfg.jacobian_order),
-                i,
-            )
-        });
-        let out = model::deviation_field(p, &rd, &xd);
+        let jt = if cfg.jacobian_order >= 3 {
+            FieldJacobian::Full(Box::new(field_jacobian(
+                p,
+                &rf_tm,
+                &x,
+                &zstep,
+                cfg.jacobian_order,
+            )))
+        } else {
+            FieldJacobian::Low(Box::new(field_jacobian(
+                p,
+                &rf_tm,
+                &x,
+                &zstep,
+                cfg.jacobian_order,
+            )))
+        };
         if cfg.affine_errors {
-            let jt: [[Tm; 9]; 9] = core::array::from_fn(|i| out[i].d);
-            let mut a = AffM::from_tms(&jt).ok_or(StepFail::Retry)?;
+            let mut a = jt.affine().ok_or(StepFail::Retry)?;
             // Entrywise, keep whichever enclosure wraps less: the affine one
             // (wrapped part `r`) or the interval over the a-priori box (mid
             // ± rad). Each encloses J_ij along every solution, for each ξ.
@@ -287,7 +332,7 @@ fn try_step(
             // a-priori box (both enclose D_e F along every solution).
             let jt: [[Iv; 9]; 9] = core::array::from_fn(|i| {
                 core::array::from_fn(|j| {
-                    let a = out[i].d[j].range();
+                    let a = jt.range(i, j);
                     let b = jac_iv[i][j];
                     let (lo, hi) = (a.lo.max(b.lo), a.hi.min(b.hi));
                     if a.is_finite() && lo <= hi {

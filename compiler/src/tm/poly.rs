@@ -189,11 +189,20 @@ fn up(x: f64) -> f64 {
 /// Since monomials are in graded order, the live coefficients of an order-`d`
 /// model are a prefix of `c`, and loops stop there.
 #[derive(Clone, Copy, Debug)]
-pub struct Tm {
-    pub c: [f64; NC],
+pub struct TmN<const N: usize> {
+    pub c: [f64; N],
     pub r: Iv,
     pub d: u8,
 }
+
+/// The flow's Taylor models: order up to [`DEG`].
+pub type Tm = TmN<NC>;
+/// Coefficients of a model of order ≤ 2.
+pub const NC2: usize = binom(NX + 2, 2) * (KT + 1);
+/// Models of order ≤ 2 (a quarter of the size of [`Tm`]): the Jacobian's,
+/// whose `Dual` values are ten models each, so that size is most of their
+/// cost.
+pub type Tm2 = TmN<NC2>;
 
 #[inline]
 const fn at(m: usize, k: usize) -> usize {
@@ -206,19 +215,44 @@ const fn nm(d: u8) -> usize {
     binom(NX + d as usize, d as usize)
 }
 
-impl Tm {
-    pub fn zero() -> Tm {
-        Tm {
-            c: [0.0; NC],
-            r: Iv::point(0.0),
-            d: DEG as u8,
+impl<const N: usize> TmN<N> {
+    /// Monomials stored: a prefix of the graded order.
+    const NMON: usize = N / (KT + 1);
+    /// Highest order the storage holds.
+    const DMAX: u8 = {
+        let mut d = 0u8;
+        while (d as usize) < DEG && nm(d + 1) * (KT + 1) <= N {
+            d += 1;
         }
+        assert!(nm(d) * (KT + 1) == N, "storage is not a whole order");
+        d
+    };
+
+    pub fn zero() -> Self {
+        TmN {
+            c: [0.0; N],
+            r: Iv::point(0.0),
+            d: Self::DMAX,
+        }
+    }
+
+    /// The same functions in storage of `M` coefficients, at order
+    /// `min(d, self.d, max order of M)` (higher terms into the remainder).
+    pub fn narrow<const M: usize>(&self, d: usize) -> TmN<M> {
+        let d = d.min(TmN::<M>::DMAX as usize);
+        let t = self.truncated(d);
+        let mut out = TmN::<M>::zero();
+        let n = nm(t.d) * (KT + 1);
+        out.c[..n].copy_from_slice(&t.c[..n]);
+        out.r = t.r;
+        out.d = t.d;
+        out
     }
 
     /// The same functions as a model of order `min(d, self.d)`: the terms of
     /// higher `ξ`-degree are bounded over the domain (as in
-    /// [`Tm::poly_range`]) and moved into the remainder.
-    pub fn truncated(&self, d: usize) -> Tm {
+    /// [`Self::poly_range`]) and moved into the remainder.
+    pub fn truncated(&self, d: usize) -> Self {
         let d = d.min(self.d as usize);
         let deg = &tables().deg;
         let mut out = *self;
@@ -226,9 +260,9 @@ impl Tm {
         if d >= self.d as usize {
             return out;
         }
-        let mut high = Tm::zero();
+        let mut high = Self::zero();
         let mut any = false;
-        for m in 0..NM {
+        for m in 0..Self::NMON {
             if deg[m] as usize > d {
                 for k in 0..=KT {
                     let v = out.c[at(m, k)];
@@ -246,27 +280,27 @@ impl Tm {
         out
     }
     /// The exact constant `x`.
-    pub fn constant(x: f64) -> Tm {
-        let mut t = Tm::zero();
+    pub fn constant(x: f64) -> Self {
+        let mut t = Self::zero();
         t.c[0] = x;
         t
     }
     /// A model enclosing every value of the interval.
-    pub fn from_iv(x: Iv) -> Tm {
+    pub fn from_iv(x: Iv) -> Self {
         let m = x.mid();
-        let mut t = Tm::constant(m);
+        let mut t = Self::constant(m);
         t.r = x - Iv::point(m);
         t
     }
     /// `c0 + c1 ξ_i` exactly.
-    pub fn xi(i: usize, c0: f64, c1: f64) -> Tm {
-        let mut t = Tm::constant(c0);
+    pub fn xi(i: usize, c0: f64, c1: f64) -> Self {
+        let mut t = Self::constant(c0);
         t.c[at(1 + i, 0)] = c1;
         t
     }
     /// `c0 + c1 τ` exactly.
-    pub fn tau(c0: f64, c1: f64) -> Tm {
-        let mut t = Tm::constant(c0);
+    pub fn tau(c0: f64, c1: f64) -> Self {
+        let mut t = Self::constant(c0);
         t.c[at(0, 1)] = c1;
         t
     }
@@ -282,7 +316,7 @@ impl Tm {
     pub fn eval(&self, xi: &[f64; NX], tau: f64) -> f64 {
         let tb = tables();
         let mut s = 0.0;
-        for m in 0..NM {
+        for m in 0..Self::NMON {
             let mut ct = 0.0;
             for k in (0..=KT).rev() {
                 ct = ct * tau + self.c[at(m, k)];
@@ -308,7 +342,7 @@ impl Tm {
     /// One pass over the live coefficients: `Σ_{deg_ξ = d} |c|` for
     /// `d = 0..=DEG`, `Σ_m |c_{m,k}|` per τ power (both rounded up), which
     /// `ξ`-monomial rows are not all zero, and (if `range`) the
-    /// [`Tm::poly_range`] enclosure (otherwise `ENTIRE`).
+    /// [`Self::poly_range`] enclosure (otherwise `ENTIRE`).
     ///
     /// Range: in f64 with explicit error margins (cheaper than `Iv` ops):
     /// each Bernstein coefficient is a sum of ≤ 4 terms with one rounded
@@ -379,10 +413,10 @@ impl Tm {
     }
 
     /// Value at `τ = 1` (a model in `ξ` only, stored with `k = 0`).
-    pub fn at_tau_one(&self) -> Tm {
-        let mut out = Tm::zero();
+    pub fn at_tau_one(&self) -> Self {
+        let mut out = Self::zero();
         let mut err = 0.0f64;
-        for m in 0..NM {
+        for m in 0..Self::NMON {
             let mut s = 0.0;
             let mut a = 0.0;
             for k in 0..=KT {
@@ -398,11 +432,11 @@ impl Tm {
     }
 
     /// `∫_0^τ self(ξ, σ) dσ` over `τ ∈ [0, 1]`.
-    pub fn integrate_tau(&self) -> Tm {
-        let mut out = Tm::zero();
+    pub fn integrate_tau(&self) -> Self {
+        let mut out = Self::zero();
         let mut drop = 0.0f64;
         let mut err = 0.0f64;
-        for m in 0..NM {
+        for m in 0..Self::NMON {
             for k in 0..=KT {
                 let c = self.c[at(m, k)];
                 if k == KT {
@@ -423,7 +457,7 @@ impl Tm {
     }
 
     /// `self * s` for a double `s`.
-    fn scale_exact_err(&self, s: f64) -> Tm {
+    fn scale_exact_err(&self, s: f64) -> Self {
         let mut out = *self;
         let mut a = 0.0;
         for x in out.c[..nm(self.d) * (KT + 1)].iter_mut() {
@@ -435,14 +469,14 @@ impl Tm {
     }
 
     /// Adds an interval to the remainder.
-    pub fn add_iv(&self, x: Iv) -> Tm {
+    pub fn add_iv(&self, x: Iv) -> Self {
         let mut out = *self;
         out.r = out.r + x;
         out
     }
 
     /// Polynomial part without its constant coefficient, remainder kept.
-    fn split_const(&self) -> (f64, Tm) {
+    fn split_const(&self) -> (f64, Self) {
         let mut d = *self;
         let c0 = d.c[0];
         d.c[0] = 0.0;
@@ -453,8 +487,8 @@ impl Tm {
     /// `coef(k, X) ∋ f^{(k)}(x)/k!` for every `x ∈ X`. With `n` the model's
     /// order, `f(x₀ + δ) = Σ_{k≤n} f^{(k)}(x₀)/k! δ^k + f^{(n+1)}(ζ)/(n+1)! δ^{n+1}`
     /// (Taylor's theorem with the Lagrange remainder, pointwise, `ζ` in
-    /// [`Tm::lagrange_range`]).
-    fn compose(&self, coef: impl Fn(usize, Iv) -> Iv) -> Tm {
+    /// [`Self::lagrange_range`]).
+    fn compose(&self, coef: impl Fn(usize, Iv) -> Iv) -> Self {
         let n = self.d as usize;
         let x0 = Iv::point(self.c[0]);
         let (_, d) = self.split_const();
@@ -478,19 +512,19 @@ impl Tm {
         out
     }
 
-    /// [`Tm::compose`] for a function given by its derivatives
+    /// [`Self::compose`] for a function given by its derivatives
     /// `deriv(k, X) ∋ f^{(k)}(x)`, `x ∈ X`.
-    fn compose_derivs(&self, deriv: impl Fn(usize, Iv) -> Iv) -> Tm {
+    fn compose_derivs(&self, deriv: impl Fn(usize, Iv) -> Iv) -> Self {
         // k! is an exact small integer.
         let fact = |k: usize| (1..=k).map(|i| i as f64).product::<f64>();
         self.compose(|k, x| deriv(k, x) / Iv::point(fact(k)))
     }
 
     /// `1 / self`, requiring `range(self)` to exclude 0.
-    pub fn recip(&self) -> Tm {
+    pub fn recip(&self) -> Self {
         let x = self.lagrange_range();
         if !(x.lo > 0.0 || x.hi < 0.0) || !self.is_finite() {
-            return Tm::entire();
+            return Self::entire();
         }
         // (1/x)^{(k)}/k! = (-1)^k / x^{k+1}.
         self.compose(|k, x| {
@@ -509,17 +543,17 @@ impl Tm {
         self.range().hull(Iv::point(self.c[0]))
     }
 
-    pub fn entire() -> Tm {
-        let mut t = Tm::zero();
+    pub fn entire() -> Self {
+        let mut t = Self::zero();
         t.r = Iv::ENTIRE;
         t
     }
 }
 
-impl Add for Tm {
-    type Output = Tm;
+impl<const N: usize> Add for TmN<N> {
+    type Output = Self;
     #[inline]
-    fn add(self, o: Tm) -> Tm {
+    fn add(self, o: Self) -> Self {
         if self.d != o.d {
             let d = self.d.min(o.d) as usize;
             return self.truncated(d) + o.truncated(d);
@@ -536,18 +570,18 @@ impl Add for Tm {
     }
 }
 
-impl Sub for Tm {
-    type Output = Tm;
+impl<const N: usize> Sub for TmN<N> {
+    type Output = Self;
     #[inline]
-    fn sub(self, o: Tm) -> Tm {
+    fn sub(self, o: Self) -> Self {
         self + (-o)
     }
 }
 
-impl Neg for Tm {
-    type Output = Tm;
+impl<const N: usize> Neg for TmN<N> {
+    type Output = Self;
     #[inline]
-    fn neg(self) -> Tm {
+    fn neg(self) -> Self {
         let mut out = self;
         for x in out.c[..nm(self.d) * (KT + 1)].iter_mut() {
             *x = -*x;
@@ -557,16 +591,16 @@ impl Neg for Tm {
     }
 }
 
-impl Mul for Tm {
-    type Output = Tm;
-    fn mul(self, o: Tm) -> Tm {
+impl<const N: usize> Mul for TmN<N> {
+    type Output = Self;
+    fn mul(self, o: Self) -> Self {
         if self.d != o.d {
             let d = self.d.min(o.d) as usize;
             return self.truncated(d) * o.truncated(d);
         }
         let dm = self.d as usize;
         let tb = tables();
-        let mut out = Tm::zero();
+        let mut out = Self::zero();
         out.d = self.d;
         let zero = |r: Iv| r.lo == 0.0 && r.hi == 0.0;
         // Ranges are needed only against a non-zero remainder.
@@ -574,11 +608,17 @@ impl Mul for Tm {
         let (nb, tb_, nzb, rng_b) = o.scan(!zero(self.r));
         // Kept monomials: ξ-degree ≤ d and τ-degree ≤ KT (partners are in
         // graded order, so the product's degree never decreases).
+        // The τ-convolution of two rows, written out (KT = 3) so that it
+        // compiles to straight-line vector code; a factor without τ (the
+        // state polynomials, constants) takes the short form.
+        const _: () = assert!(KT == 3);
+        let a_tau = ta[1..].iter().any(|&x| x != 0.0);
+        let b_tau = tb_[1..].iter().any(|&x| x != 0.0);
         for a in 0..nm(dm as u8) {
             if !nza[a] {
                 continue;
             }
-            let ra: [f64; KT + 1] = core::array::from_fn(|k| self.c[at(a, k)]);
+            let ra: [f64; 4] = core::array::from_fn(|k| self.c[at(a, k)]);
             for &(b, g) in &tb.partners[a] {
                 let (b, g) = (b as usize, g as usize);
                 if tb.deg[g] as usize > dm {
@@ -587,15 +627,25 @@ impl Mul for Tm {
                 if !nzb[b] {
                     continue;
                 }
-                let rb = &o.c[at(b, 0)..at(b, 0) + KT + 1];
-                let dst = &mut out.c[at(g, 0)..at(g, 0) + KT + 1];
-                for k in 0..=KT {
-                    let x = ra[k];
-                    if x == 0.0 {
-                        continue;
+                let rb: [f64; 4] = core::array::from_fn(|k| o.c[at(b, k)]);
+                let dst = &mut out.c[at(g, 0)..at(g, 0) + 4];
+                match (a_tau, b_tau) {
+                    (false, false) => dst[0] += ra[0] * rb[0],
+                    (false, true) => {
+                        for l in 0..4 {
+                            dst[l] += ra[0] * rb[l];
+                        }
                     }
-                    for l in 0..=(KT - k) {
-                        dst[k + l] += x * rb[l];
+                    (true, false) => {
+                        for k in 0..4 {
+                            dst[k] += ra[k] * rb[0];
+                        }
+                    }
+                    (true, true) => {
+                        dst[0] += ra[0] * rb[0];
+                        dst[1] += ra[0] * rb[1] + ra[1] * rb[0];
+                        dst[2] += ra[0] * rb[2] + ra[1] * rb[1] + ra[2] * rb[0];
+                        dst[3] += ra[0] * rb[3] + ra[1] * rb[2] + ra[2] * rb[1] + ra[3] * rb[0];
                     }
                 }
             }
@@ -629,20 +679,20 @@ impl Mul for Tm {
         }
         out.r = r;
         if !out.r.is_finite() {
-            return Tm::entire();
+            return Self::entire();
         }
         out
     }
 }
 
-impl Div for Tm {
-    type Output = Tm;
-    fn div(self, o: Tm) -> Tm {
+impl<const N: usize> Div for TmN<N> {
+    type Output = Self;
+    fn div(self, o: Self) -> Self {
         // A constant divisor: divide the coefficients (cheaper and tighter).
         if o.c[1..].iter().all(|&x| x == 0.0) && o.r.lo == 0.0 && o.r.hi == 0.0 {
             let d = o.c[0];
             if d == 0.0 || !d.is_finite() {
-                return Tm::entire();
+                return Self::entire();
             }
             let mut out = self;
             let mut a = 0.0;
@@ -657,11 +707,16 @@ impl Div for Tm {
     }
 }
 
-impl Scalar for Tm {
-    fn cst(x: f64) -> Tm {
-        Tm::constant(x)
+impl<const N: usize> Scalar for TmN<N> {
+    /// `a / b` is `a * b.recip()` for a non-constant `b`.
+    const DIV_BY_RECIP: bool = true;
+    fn cst(x: f64) -> Self {
+        Self::constant(x)
     }
-    fn sin(self) -> Tm {
+    fn recip(self) -> Self {
+        Self::recip(&self)
+    }
+    fn sin(self) -> Self {
         // sin^{(k)} = sin, cos, -sin, -cos, ... (period 4).
         let d = |k: usize, x: Iv| match k % 4 {
             0 => x.sin(),
@@ -671,7 +726,7 @@ impl Scalar for Tm {
         };
         self.compose_derivs(d)
     }
-    fn cos(self) -> Tm {
+    fn cos(self) -> Self {
         let d = |k: usize, x: Iv| match k % 4 {
             0 => x.cos(),
             1 => -x.sin(),
@@ -680,18 +735,18 @@ impl Scalar for Tm {
         };
         self.compose_derivs(d)
     }
-    fn sqrt(self) -> Tm {
+    fn sqrt(self) -> Self {
         let x = self.lagrange_range();
         if !(x.lo > 0.0) || !self.is_finite() {
-            return Tm::entire();
+            return Self::entire();
         }
         // sqrt^{(k)}(x)/k! = C(1/2, k) x^{1/2 - k}, C(1/2, k) exact dyadics.
         const BIN: [f64; 5] = [1.0, 0.5, -0.125, 0.0625, -0.0390625];
         self.compose(|k, x| Iv::point(BIN[k]) * (x.sqrt() / ipow(x, k)))
     }
-    fn atan(self) -> Tm {
+    fn atan(self) -> Self {
         if !self.is_finite() {
-            return Tm::entire();
+            return Self::entire();
         }
         let one = Iv::point(1.0);
         // atan^{(k)}(x)/k!, q = 1 + x²: 1/q, -x/q², (3x² - 1)/(3q³),
@@ -708,7 +763,7 @@ impl Scalar for Tm {
         };
         self.compose(coef)
     }
-    fn scale(self, c: f64) -> Tm {
+    fn scale(self, c: f64) -> Self {
         self.scale_exact_err(c)
     }
 }
