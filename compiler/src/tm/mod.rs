@@ -166,6 +166,9 @@ impl Tm {
 /// (in `ξ`): returns `x` with the solution in `x` for all `(ξ, τ)`.
 pub fn tm_step(p: &Params, rf: &RefPoint<Tm>, p0: &[Tm; 9], h: f64) -> Option<[Tm; 9]> {
     let mut x = *p0;
+    // Each application fixes one more power of τ (x₀ = P_k is right to
+    // τ⁰), so after KT the kept polynomial is the fixed point up to
+    // rounding; more iterations only cost (measured: identical tubes).
     for _ in 0..poly::KT {
         x = strip(&picard(p, rf, p0, &x, h));
     }
