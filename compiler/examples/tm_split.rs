@@ -21,12 +21,13 @@ fn main() {
     }
     let (tube, st) = shieldc::split::tube(&prob, &shieldc::tm::TmConfig::default(), &cfg);
     println!(
-        "{:?} t*={:.3} steps={} max_hw_xy={:.3} pieces={} runs={} merged_at={:?} time={:.1}s",
+        "{:?} t*={:.3} steps={} max_hw_xy={:.3} pieces={}x{} runs={} merged_at={:?} time={:.1}s",
         tube.status,
         tube.t_end,
         tube.steps.len(),
         tube.max_half_width_xy,
         st.pieces,
+        st.images,
         st.runs,
         st.merged_at,
         t0.elapsed().as_secs_f64()

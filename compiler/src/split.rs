@@ -25,6 +25,7 @@
 
 use crate::flight::{Status, TubeStep, Unverified};
 use crate::reach::{self, Driven, FlightProblem, Span, Tube};
+use crate::symmetry::SelfMirrors;
 use crate::tm::{self, InitBox, TmConfig, TmState};
 
 /// Which component to bisect, in order of preference among the widest
@@ -61,8 +62,12 @@ fn halves(b: &InitBox, axis: usize) -> (InitBox, InitBox) {
 /// What a subdivided computation did.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct SplitStats {
-    /// Pieces in the final tiling (1 = no subdivision).
+    /// Pieces in the final tiling of the part computed (1 = no
+    /// subdivision).
     pub pieces: usize,
+    /// Images of that part under the flight's own mirrors that tile the
+    /// initial box (1, 2 or 4): the whole box has `pieces · images` pieces.
+    pub images: usize,
     /// Integrations run (failed attempts, spans and re-runs included).
     pub runs: usize,
     /// Time at which the pieces were merged into one set, if they were.
@@ -120,10 +125,46 @@ impl Piece {
 /// Fails closed: if some piece cannot be verified within the budget, the
 /// flight is unverified.
 pub fn tube(prob: &FlightProblem, tm_cfg: &TmConfig, cfg: &SplitConfig) -> (Tube, SplitStats) {
-    let whole = InitBox {
+    // Only the part of the box that the flight's own mirrors do not map
+    // from elsewhere (`symmetry`, "A flight's own mirrors"): the tube is
+    // closed under them at the end (`close`).
+    let own = SelfMirrors::of(&prob.leg);
+    let mut whole = InitBox {
         lo: prob.guard.map(|g| -g),
         hi: prob.guard,
     };
+    for i in own.cut_components() {
+        whole.lo[i] = 0.0;
+    }
+    let (tube, mut stats) = tube_of_part(prob, tm_cfg, cfg, whole, own);
+    stats.images = own.order();
+    // After a merge the set was restarted from a closed box and holds the
+    // images already.
+    let until = stats.merged_at.unwrap_or(f64::INFINITY);
+    let steps = tube
+        .steps
+        .iter()
+        .map(|s| {
+            if s.t1 <= until {
+                own.close(s)
+            } else {
+                s.clone()
+            }
+        })
+        .collect();
+    (Tube { steps, ..tube }, stats)
+}
+
+/// [`tube`] from the part `whole` of the initial box, whose images under
+/// `own` cover the rest: every set restarted from a box (a merge) is
+/// closed under `own` first, so that from then on it holds the images too.
+fn tube_of_part(
+    prob: &FlightProblem,
+    tm_cfg: &TmConfig,
+    cfg: &SplitConfig,
+    whole: InitBox,
+    own: SelfMirrors,
+) -> (Tube, SplitStats) {
     let big_t = prob.leg.duration;
     let step = tm_cfg.step;
     let mut stats = SplitStats::default();
@@ -238,7 +279,9 @@ pub fn tube(prob: &FlightProblem, tm_cfg: &TmConfig, cfg: &SplitConfig) -> (Tube
                 min_end: 0.0,
             };
             stats.runs += 1;
-            let st = TmState::from_box(&InitBox::of(&hull));
+            let mut merged_box = InitBox::of(&hull);
+            own.close_box(&mut merged_box.lo, &mut merged_box.hi);
+            let st = TmState::from_box(&merged_box);
             let merged = tm::run_span(prob, tm_cfg, st, &span).0;
             if std::env::var("SPLIT_TRACE").is_ok() {
                 if let Driven::Done(tl) = &merged {

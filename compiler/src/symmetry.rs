@@ -44,6 +44,18 @@
 //!
 //! Footprints are recomputed from the mirrored boxes (not mirrored
 //! themselves), so they need no symmetry argument of their own.
+//!
+//! # A flight's own mirrors
+//!
+//! A leg with no x displacement is its own x mirror (`leg_x = leg`), so
+//! `Sx` maps that flight's set of trajectories onto itself; likewise `Sy`
+//! for no y displacement. The initial box is then the union of a half (a
+//! quarter, for a hover) `H` and its images, the set reached from the box
+//! is the union of the set reached from `H` and its images, and a box
+//! enclosing the latter encloses the former once it is closed under the
+//! mirrors (`SelfMirrors::close`: per component, the hull of `[lo, hi]`
+//! and `[-hi, -lo]`, exact in floating point). The subdivided engine
+//! (`split`) computes only `H`.
 
 use crate::flight::TubeStep;
 
@@ -51,6 +63,62 @@ use crate::flight::TubeStep;
 const X_COMPONENTS: [usize; 4] = [0, 3, 7, 8];
 /// State components negated by the y mirror: y, vy, phi, psi.
 const Y_COMPONENTS: [usize; 4] = [1, 4, 6, 8];
+
+/// The mirrors that map a flight onto itself.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SelfMirrors {
+    /// `Sx`: the leg has no x displacement.
+    pub x: bool,
+    /// `Sy`: the leg has no y displacement.
+    pub y: bool,
+}
+
+impl SelfMirrors {
+    pub fn of(leg: &crate::model::Leg) -> SelfMirrors {
+        SelfMirrors {
+            x: leg.r1[0] == leg.r0[0],
+            y: leg.r1[1] == leg.r0[1],
+        }
+    }
+
+    /// How many images of the fundamental part there are (1, 2 or 4).
+    pub fn order(self) -> usize {
+        (1 + self.x as usize) * (1 + self.y as usize)
+    }
+
+    /// The first state component of each mirror: the fundamental part of a
+    /// mirror-invariant box is where these are ≥ 0.
+    pub fn cut_components(self) -> impl Iterator<Item = usize> {
+        [(self.x, X_COMPONENTS[0]), (self.y, Y_COMPONENTS[0])]
+            .into_iter()
+            .filter_map(|(on, i)| on.then_some(i))
+    }
+
+    /// The smallest box containing `[lo, hi]` and its images under the
+    /// mirrors, in place.
+    pub fn close_box(self, lo: &mut [f64; 9], hi: &mut [f64; 9]) {
+        let mut close = |comps: [usize; 4]| {
+            for i in comps {
+                let m = hi[i].max(-lo[i]);
+                lo[i] = -m;
+                hi[i] = m;
+            }
+        };
+        if self.x {
+            close(X_COMPONENTS);
+        }
+        if self.y {
+            close(Y_COMPONENTS);
+        }
+    }
+
+    /// [`SelfMirrors::close_box`] of a tube step.
+    pub fn close(self, step: &TubeStep) -> TubeStep {
+        let mut s = step.clone();
+        self.close_box(&mut s.lo, &mut s.hi);
+        s
+    }
+}
 
 /// Which mirrors carry the canonical displacement to a given one.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -167,6 +235,29 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn a_flight_is_its_own_mirror_along_axes_it_does_not_move() {
+        let p = Params::default();
+        let z = 3.0;
+        let own = |dx: f64, dy: f64| SelfMirrors::of(&Leg::new(&p, [0.0; 3], [dx, dy, z]));
+        assert_eq!(own(0.0, 0.0), SelfMirrors { x: true, y: true });
+        assert_eq!(own(10.0, 0.0), SelfMirrors { x: false, y: true });
+        assert_eq!(own(0.0, -10.0), SelfMirrors { x: true, y: false });
+        assert_eq!(own(10.0, 10.0).order(), 1);
+        assert_eq!(own(0.0, 0.0).order(), 4);
+        assert_eq!(own(0.0, 0.0).cut_components().collect::<Vec<_>>(), [0, 1]);
+        // Closing: the flipped components become the hull with their
+        // negation; the others are untouched.
+        let mut lo = [0.2, -0.5, 1.0, -0.1, 0.0, -3.0, -0.3, 0.1, -0.05];
+        let mut hi = [0.5, 0.25, 2.0, 0.4, 0.0, 3.0, -0.1, 0.2, 0.01];
+        SelfMirrors { x: false, y: true }.close_box(&mut lo, &mut hi);
+        assert_eq!(lo, [0.2, -0.5, 1.0, -0.1, 0.0, -3.0, -0.3, 0.1, -0.05]);
+        assert_eq!(hi, [0.5, 0.5, 2.0, 0.4, 0.0, 3.0, 0.3, 0.2, 0.05]);
+        SelfMirrors { x: true, y: false }.close_box(&mut lo, &mut hi);
+        assert_eq!(lo, [-0.5, -0.5, 1.0, -0.4, 0.0, -3.0, -0.3, -0.2, -0.05]);
+        assert_eq!(hi, [0.5, 0.5, 2.0, 0.4, 0.0, 3.0, 0.3, 0.2, 0.05]);
     }
 
     #[test]

@@ -274,8 +274,21 @@ fn split_tubes_contain_sampled_flights() {
     eprintln!("split 0.8 guard: {:?}, {st:?}", tube.status);
     assert_eq!(tube.status, Status::Verified);
     assert!(st.pieces > 1 && st.merged_at.is_some(), "{st:?}");
+    // The flight is its own y mirror: only the half y ≥ 0 was computed.
+    assert_eq!(st.images, 2, "{st:?}");
     let (bad, n, _) = check_tube(&prob, &tube, &prob.guard.clone(), spec.grid.altitude, 300);
     eprintln!("split 0.8 guard: {bad}/{n} samples outside or not in Grd at t*");
+    assert!(n >= 1000);
+    assert_eq!(bad, 0, "{bad} of {n} samples leave the tube");
+    // A hover is its own x and y mirror: a quarter of the box computed.
+    let mut hover = flight_problem(&spec, [0, 0]);
+    hover.guard = hover.guard.map(|g| 0.8 * g);
+    let (tube, st) = split::tube(&hover, &cfg, &big);
+    eprintln!("split 0.8 guard hover: {:?}, {st:?}", tube.status);
+    assert_eq!(tube.status, Status::Verified);
+    assert_eq!(st.images, 4, "{st:?}");
+    let (bad, n, _) = check_tube(&hover, &tube, &hover.guard.clone(), spec.grid.altitude, 301);
+    eprintln!("split 0.8 guard hover: {bad}/{n} samples outside or not in Grd at t*");
     assert!(n >= 1000);
     assert_eq!(bad, 0, "{bad} of {n} samples leave the tube");
 }
