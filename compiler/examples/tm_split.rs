@@ -1,6 +1,7 @@
 //! Subdivided Taylor-model tubes (`split::tube`) on one flight of a spec:
 //! verdict, pieces, tubes computed, time.
 //! Usage: tm_split SPEC.toml dr dc [max_pieces] [fraction]
+//! Env: MERGE=t1,t2,.. (merge times), GROUP_MERGE=never|always|at-once.
 fn main() {
     let a: Vec<String> = std::env::args().collect();
     let spec = shieldc::spec::load_spec(std::path::Path::new(&a[1])).expect("spec");
@@ -15,13 +16,20 @@ fn main() {
         max_pieces: maxp,
         ..Default::default()
     };
+    if let Ok(v) = std::env::var("GROUP_MERGE") {
+        cfg.group_merge = match v.as_str() {
+            "never" => shieldc::split::GroupMerge::Never,
+            "always" => shieldc::split::GroupMerge::Always,
+            _ => shieldc::split::GroupMerge::WhenWholeFailsAtOnce,
+        };
+    }
     if let Ok(v) = std::env::var("MERGE") {
         let m: Vec<f64> = v.split(',').map(|x| x.parse().unwrap()).collect();
         cfg.merge_at = core::array::from_fn(|i| m[i.min(m.len() - 1)]);
     }
     let (tube, st) = shieldc::split::tube(&prob, &shieldc::tm::TmConfig::default(), &cfg);
     println!(
-        "{:?} t*={:.3} steps={} max_hw_xy={:.3} pieces={}x{} runs={} merged_at={:?} time={:.1}s",
+        "{:?} t*={:.3} steps={} max_hw_xy={:.3} pieces={}x{} runs={} groups_merged={} merged_at={:?} time={:.1}s",
         tube.status,
         tube.t_end,
         tube.steps.len(),
@@ -29,6 +37,7 @@ fn main() {
         st.pieces,
         st.images,
         st.runs,
+        st.groups_merged,
         st.merged_at,
         t0.elapsed().as_secs_f64()
     );

@@ -22,7 +22,7 @@ pub struct Provenance {
 /// before the bincode payload. Bump it whenever `Provenance` (or anything
 /// it contains, e.g. `CompileConfig`) changes shape, so that a table from
 /// another compiler says so instead of failing to decode.
-pub const SCHEMA: u32 = 2;
+pub const SCHEMA: u32 = 3;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ProvenanceError {

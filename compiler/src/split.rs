@@ -20,8 +20,15 @@
 //! enclosure there. The hull contains every solution at that instant, so
 //! this is a flight started from a box, and if it verifies, the tube is the
 //! pieces' union up to that instant followed by it. Once the set has
-//! contracted (about 3 s into a flight at MODEL.md's guard) this replaces
+//! contracted (2–3 s into a flight at MODEL.md's guard) this replaces
 //! ~100 pieces by one and makes long flights cost little more than short.
+//! Where the whole cannot merge yet, subtrees of pieces may ([`Merger`],
+//! [`GroupMerge`]): a merged group is a piece whose box is given at the
+//! merge time instead of at 0, and is cut and restarted there if it fails.
+//!
+//! Symmetry: a flight along an axis (or a hover) is its own mirror image
+//! (`symmetry`, "A flight's own mirrors"), so only half (a quarter) of the
+//! box is computed and the tube is closed under the mirrors.
 
 use crate::flight::{Status, TubeStep, Unverified};
 use crate::reach::{self, Driven, FlightProblem, Span, Tube};
@@ -72,6 +79,8 @@ pub struct SplitStats {
     pub runs: usize,
     /// Time at which the pieces were merged into one set, if they were.
     pub merged_at: Option<f64>,
+    /// Groups of pieces merged into one before that (`GroupMerge`).
+    pub groups_merged: usize,
 }
 
 /// Tuning of the subdivision; soundness does not depend on it.
@@ -84,6 +93,20 @@ pub struct SplitConfig {
     /// are tried. Once the set has contracted, one model carries it on
     /// much more cheaply than the pieces.
     pub merge_at: [f64; 4],
+    /// When to merge subtrees of pieces where the whole cannot be merged.
+    pub group_merge: GroupMerge,
+}
+
+/// When, at a merge time where the whole set cannot be merged, subtrees of
+/// pieces are merged instead (each into one set, run on to the next merge
+/// time). Soundness does not depend on it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum GroupMerge {
+    Never,
+    /// Only if the whole set failed within one grid step (its box is far
+    /// too big yet): see `tube_of_part`.
+    WhenWholeFailsAtOnce,
+    Always,
 }
 
 impl Default for SplitConfig {
@@ -93,13 +116,24 @@ impl Default for SplitConfig {
         SplitConfig {
             max_pieces: 1,
             merge_at: [2.0, 2.5, 3.0, 4.0],
+            group_merge: GroupMerge::WhenWholeFailsAtOnce,
         }
     }
 }
 
-/// A piece of the initial box and its set at grid point `k` (time `t`).
+/// A piece of the set: the box `b` of deviations at grid point `k0` (time
+/// `t0`: 0 for a piece of the initial box, a merge time for a merged group
+/// of pieces), its set now at grid point `k` (time `t`), and its tube.
 struct Piece {
     b: InitBox,
+    k0: u64,
+    t0: f64,
+    /// Steps of the tube before `t0`, and their largest x/y half-width.
+    prefix: usize,
+    max_hw0: f64,
+    /// The halves taken from the part computed down to this piece (lower
+    /// = false): pieces of one subtree are contiguous in depth-first order.
+    path: Vec<bool>,
     st: TmState,
     k: u64,
     t: f64,
@@ -110,16 +144,42 @@ struct Piece {
 }
 
 impl Piece {
-    fn new(b: InitBox, guard: &[f64; 9]) -> Piece {
+    fn root(b: InitBox, guard: &[f64; 9]) -> Piece {
+        let max_hw = guard[0].max(guard[1]);
         Piece {
             st: TmState::from_box(&b),
             b,
+            k0: 0,
+            t0: 0.0,
+            prefix: 0,
+            max_hw0: max_hw,
+            path: Vec::new(),
             k: 0,
             t: 0.0,
             steps: Vec::new(),
-            max_hw: guard[0].max(guard[1]),
+            max_hw,
             first_half: false,
         }
+    }
+
+    /// Its two halves, restarted from where it started.
+    fn halves(&self, guard: &[f64; 9]) -> [Piece; 2] {
+        let (l, r) = halves(&self.b, cut_axis(&self.b, guard));
+        [(l, false), (r, true)].map(|(b, upper)| {
+            let mut path = self.path.clone();
+            path.push(upper);
+            Piece {
+                st: TmState::from_box(&b),
+                b,
+                path,
+                k: self.k0,
+                t: self.t0,
+                steps: self.steps[..self.prefix].to_vec(),
+                max_hw: self.max_hw0,
+                first_half: !upper,
+                ..*self
+            }
+        })
     }
 }
 
@@ -159,8 +219,9 @@ pub fn tube(prob: &FlightProblem, tm_cfg: &TmConfig, cfg: &SplitConfig) -> (Tube
 }
 
 /// [`tube`] from the part `whole` of the initial box, whose images under
-/// `own` cover the rest: every set restarted from a box (a merge) is
-/// closed under `own` first, so that from then on it holds the images too.
+/// `own` cover the rest: every set restarted from a box for the whole
+/// flight (the final merge) is closed under `own` first, so that from then
+/// on it holds the images too.
 fn tube_of_part(
     prob: &FlightProblem,
     tm_cfg: &TmConfig,
@@ -170,6 +231,7 @@ fn tube_of_part(
 ) -> (Tube, SplitStats) {
     let big_t = prob.leg.duration;
     let step = tm_cfg.step;
+    let trace = std::env::var("SPLIT_TRACE").is_ok();
     let mut stats = SplitStats::default();
     // Pause points: the merge times' grid points, then the flight's end.
     let mut targets: Vec<Option<u64>> = Vec::new();
@@ -183,22 +245,27 @@ fn tube_of_part(
         }
     }
     targets.push(None);
-    let mut live = vec![Piece::new(whole, &prob.guard)];
-    let mut finished: Vec<(InitBox, Tube)> = Vec::new();
+    let mut live = vec![Piece::root(whole, &prob.guard)];
+    let mut finished: Vec<(Piece, Tube)> = Vec::new();
     let fail = |status, t_end, steps| Tube {
         status,
         t_end,
         steps,
         max_half_width_xy: f64::INFINITY,
     };
-    for &target in &targets {
+    for (ti, &target) in targets.iter().enumerate() {
         let mut next: Vec<Piece> = Vec::new();
-        // Depth-first, left piece first: deterministic.
+        // Depth-first, lower half first: deterministic.
         let mut stack: Vec<Piece> = live.into_iter().rev().collect();
         for pc in stack.iter_mut() {
             pc.first_half = false;
         }
-        while let Some(pc) = stack.pop() {
+        while let Some(mut pc) = stack.pop() {
+            if target.is_some() && Some(pc.k) == target {
+                // A merged group, already run to here.
+                next.push(pc);
+                continue;
+            }
             let span = Span {
                 start_k: pc.k,
                 start_t: pc.t,
@@ -206,8 +273,8 @@ fn tube_of_part(
                 min_end: 0.0,
             };
             stats.runs += 1;
-            let (out, st) = tm::run_span(prob, tm_cfg, pc.st, &span);
-            if std::env::var("SPLIT_TRACE").is_ok() {
+            let (out, st) = tm::run_span(prob, tm_cfg, pc.st.clone(), &span);
+            if trace {
                 let w: Vec<String> = (0..9)
                     .map(|i| format!("{:.2}", (pc.b.hi[i] - pc.b.lo[i]) / (2.0 * prob.guard[i])))
                     .collect();
@@ -223,7 +290,6 @@ fn tube_of_part(
                     stack.len()
                 );
             }
-            let mut steps = pc.steps;
             match out {
                 Driven::Paused {
                     k,
@@ -231,33 +297,30 @@ fn tube_of_part(
                     steps: more,
                     max_hw,
                 } => {
-                    steps.extend(more);
-                    next.push(Piece {
-                        b: pc.b,
-                        st,
-                        k,
-                        t,
-                        steps,
-                        max_hw: pc.max_hw.max(max_hw),
-                        first_half: false,
-                    });
+                    pc.steps.extend(more);
+                    pc.st = st;
+                    pc.k = k;
+                    pc.t = t;
+                    pc.max_hw = pc.max_hw.max(max_hw);
+                    pc.first_half = false;
+                    next.push(pc);
                 }
                 Driven::Done(t) if t.status == Status::Verified => {
+                    let mut steps = core::mem::take(&mut pc.steps);
                     steps.extend(t.steps);
                     let max_hw = pc.max_hw.max(t.max_half_width_xy);
-                    finished.push((
-                        pc.b,
-                        Tube {
-                            steps,
-                            max_half_width_xy: max_hw,
-                            ..t
-                        },
-                    ));
+                    let tube = Tube {
+                        steps,
+                        max_half_width_xy: max_hw,
+                        ..t
+                    };
+                    finished.push((pc, tube));
                 }
                 Driven::Done(t) => {
                     let count = finished.len() + next.len() + stack.len() + 2;
                     if count > cfg.max_pieces.max(1) {
                         stats.pieces = count - 1;
+                        let mut steps = pc.steps;
                         steps.extend(t.steps);
                         return (fail(t.status, t.t_end, steps), stats);
                     }
@@ -269,76 +332,90 @@ fn tube_of_part(
                     } else {
                         None
                     };
-                    for b in sibling.map(|s| s.b).into_iter().chain([pc.b]) {
-                        let (l, r) = halves(&b, cut_axis(&b, &prob.guard));
-                        stack.push(Piece::new(r, &prob.guard));
-                        stack.push(Piece {
-                            first_half: true,
-                            ..Piece::new(l, &prob.guard)
-                        });
+                    for p in sibling.iter().chain([&pc]) {
+                        let [l, r] = p.halves(&prob.guard);
+                        stack.push(r);
+                        stack.push(l);
                     }
                 }
             }
         }
         live = next;
         stats.pieces = stats.pieces.max(live.len() + finished.len());
-        // Merge: one set from the box hull of every piece's enclosure.
-        if let (Some(k), true, Some(first)) = (target, finished.is_empty(), live.first()) {
-            let t = first.t;
-            let mut hull = first.st.deviation_box();
-            for pc in &live[1..] {
-                let d = pc.st.deviation_box();
-                for i in 0..9 {
-                    hull[i] = hull[i].hull(d[i]);
-                }
+        let (Some(k), true, false) = (target, finished.is_empty(), live.is_empty()) else {
+            continue;
+        };
+        // Merge: one set for the whole flight from the box hull of every
+        // piece's enclosure, closed under the flight's own mirrors.
+        let t = live[0].t;
+        let mut merged_box = hull_of(&live);
+        own.close_box(&mut merged_box.lo, &mut merged_box.hi);
+        let span = Span {
+            start_k: k,
+            start_t: t,
+            pause_k: None,
+            min_end: 0.0,
+        };
+        stats.runs += 1;
+        let merged = tm::run_span(prob, tm_cfg, TmState::from_box(&merged_box), &span).0;
+        let mut at_once = true;
+        if let Driven::Done(tail) = merged {
+            at_once = tail.t_end <= reach::grid_time(big_t, step, k + 1);
+            if trace {
+                eprintln!(
+                    "merge of {} pieces at {t:.2}: {:?} at {:.2}",
+                    live.len(),
+                    tail.status,
+                    tail.t_end
+                );
             }
-            let span = Span {
-                start_k: k,
-                start_t: t,
-                pause_k: None,
-                min_end: 0.0,
+            if tail.status == Status::Verified {
+                let parts: Vec<&[TubeStep]> = live.iter().map(|p| &p.steps[..]).collect();
+                let mut steps = union(&parts);
+                steps.extend(tail.steps);
+                stats.merged_at = Some(t);
+                let max_hw = live
+                    .iter()
+                    .map(|p| p.max_hw)
+                    .fold(tail.max_half_width_xy, f64::max);
+                return (
+                    Tube {
+                        status: Status::Verified,
+                        t_end: tail.t_end,
+                        steps,
+                        max_half_width_xy: max_hw,
+                    },
+                    stats,
+                );
+            }
+        }
+        // If the whole set could not be carried even one step on (its box
+        // is far too big yet), merge subtrees instead, each until the next
+        // pause point. Not when it failed later: the groups' boxes are
+        // looser than their pieces' and then tend to spoil the next merge
+        // of the whole (measured: (0, 1) 74 s → 58 s with this rule,
+        // (1, 1) 150 s → 136 s, against no gain on (1, 1) with groups
+        // always; (3, 2), which merges whole at 2 s, unchanged).
+        let groups = match cfg.group_merge {
+            GroupMerge::Never => false,
+            GroupMerge::WhenWholeFailsAtOnce => at_once,
+            GroupMerge::Always => true,
+        };
+        if let (true, Some(&Some(until))) = (groups, targets.get(ti + 1)) {
+            let mut m = Merger {
+                prob,
+                tm_cfg,
+                k,
+                until,
+                stats: &mut stats,
+                trace,
             };
-            stats.runs += 1;
-            let mut merged_box = InitBox::of(&hull);
-            own.close_box(&mut merged_box.lo, &mut merged_box.hi);
-            let st = TmState::from_box(&merged_box);
-            let merged = tm::run_span(prob, tm_cfg, st, &span).0;
-            if std::env::var("SPLIT_TRACE").is_ok() {
-                if let Driven::Done(tl) = &merged {
-                    eprintln!(
-                        "merge of {} pieces at {t:.2}: {:?} at {:.2}",
-                        live.len(),
-                        tl.status,
-                        tl.t_end
-                    );
-                }
-            }
-            if let Driven::Done(tail) = merged {
-                if tail.status == Status::Verified {
-                    let parts: Vec<&[TubeStep]> = live.iter().map(|p| &p.steps[..]).collect();
-                    let mut steps = union(&parts);
-                    steps.extend(tail.steps);
-                    stats.merged_at = Some(t);
-                    let max_hw = live
-                        .iter()
-                        .map(|p| p.max_hw)
-                        .fold(tail.max_half_width_xy, f64::max);
-                    return (
-                        Tube {
-                            status: Status::Verified,
-                            t_end: tail.t_end,
-                            steps,
-                            max_half_width_xy: max_hw,
-                        },
-                        stats,
-                    );
-                }
-            }
+            live = m.groups(live, 0);
         }
     }
     // Every piece ran to its own end: make the ends common (a piece that
-    // fits earlier is re-run to the latest end; a few rounds at most, each
-    // can only move t* later, up to T + settle_max).
+    // fits earlier is re-run from its start to the latest end; a few rounds
+    // at most, each can only move t* later, up to T + settle_max).
     for _round in 0..4 {
         let t_star = finished.iter().map(|(_, t)| t.t_end).fold(0.0, f64::max);
         if finished.iter().all(|(_, t)| t.t_end == t_star) {
@@ -357,13 +434,29 @@ fn tube_of_part(
                 stats,
             );
         }
-        for (b, t) in finished.iter_mut() {
+        for (pc, t) in finished.iter_mut() {
             if t.t_end != t_star {
                 stats.runs += 1;
-                *t = tm::tube_from(prob, tm_cfg, b, t_star, &mut |_, _, _| {});
-                if t.status != Status::Verified {
-                    return (t.clone(), stats);
+                let span = Span {
+                    start_k: pc.k0,
+                    start_t: pc.t0,
+                    pause_k: None,
+                    min_end: t_star,
+                };
+                let out = tm::run_span(prob, tm_cfg, TmState::from_box(&pc.b), &span).0;
+                let Driven::Done(again) = out else {
+                    unreachable!("a span without a pause point paused")
+                };
+                if again.status != Status::Verified {
+                    return (fail(again.status, again.t_end, again.steps), stats);
                 }
+                let mut steps = t.steps[..pc.prefix].to_vec();
+                steps.extend(again.steps);
+                *t = Tube {
+                    steps,
+                    max_half_width_xy: pc.max_hw0.max(again.max_half_width_xy),
+                    ..again
+                };
             }
         }
     }
@@ -376,6 +469,108 @@ fn tube_of_part(
         ),
         stats,
     )
+}
+
+/// The box hull of the pieces' enclosures (`range(P) + box(Z)`).
+fn hull_of(pieces: &[Piece]) -> InitBox {
+    let mut hull = pieces[0].st.deviation_box();
+    for pc in &pieces[1..] {
+        let d = pc.st.deviation_box();
+        for i in 0..9 {
+            hull[i] = hull[i].hull(d[i]);
+        }
+    }
+    InitBox::of(&hull)
+}
+
+/// Merging of subtrees of pieces paused at grid point `k`, each into one
+/// set run on to grid point `until`. The hull of a group's enclosures
+/// holds every solution from the group's pieces at `k`, so the flight from
+/// that box is a piece standing for the group (its tube before `k` is the
+/// union of theirs). Before the set has contracted only small groups merge
+/// (measured on (0, 1): none at 1 s, some groups of 2–4 at 1.5 s); each
+/// that does saves integrating its pieces separately.
+struct Merger<'a> {
+    prob: &'a FlightProblem,
+    tm_cfg: &'a TmConfig,
+    k: u64,
+    until: u64,
+    stats: &'a mut SplitStats,
+    trace: bool,
+}
+
+impl Merger<'_> {
+    /// `pieces` are a subtree at `depth` (their paths agree before it), in
+    /// depth-first order; depth 0 is the whole, tried by the caller. Tries
+    /// the group, then each half of it.
+    fn groups(&mut self, pieces: Vec<Piece>, depth: usize) -> Vec<Piece> {
+        if pieces.len() < 2 {
+            return pieces;
+        }
+        if depth > 0 {
+            if let Some(m) = self.merge(&pieces, depth) {
+                return vec![m];
+            }
+        }
+        // Depth-first order puts the lower subtree first.
+        let (at, below): (Vec<Piece>, Vec<Piece>) =
+            pieces.into_iter().partition(|p| p.path.len() <= depth);
+        let (lower, upper): (Vec<Piece>, Vec<Piece>) =
+            below.into_iter().partition(|p| !p.path[depth]);
+        let mut out = at;
+        out.extend(self.groups(lower, depth + 1));
+        out.extend(self.groups(upper, depth + 1));
+        out
+    }
+
+    fn merge(&mut self, group: &[Piece], depth: usize) -> Option<Piece> {
+        let t = group[0].t;
+        let b = hull_of(group);
+        let span = Span {
+            start_k: self.k,
+            start_t: t,
+            pause_k: Some(self.until),
+            min_end: 0.0,
+        };
+        self.stats.runs += 1;
+        let (out, st) = tm::run_span(self.prob, self.tm_cfg, TmState::from_box(&b), &span);
+        if self.trace {
+            let what = match &out {
+                Driven::Paused { t, .. } => format!("ran to {t:.2}"),
+                Driven::Done(tl) => format!("{:?} at {:.2}", tl.status, tl.t_end),
+            };
+            eprintln!("group of {} at {t:.2}: {what}", group.len());
+        }
+        let Driven::Paused {
+            k,
+            t: t_now,
+            steps: more,
+            max_hw,
+        } = out
+        else {
+            return None;
+        };
+        self.stats.groups_merged += 1;
+        let parts: Vec<&[TubeStep]> = group.iter().map(|p| &p.steps[..]).collect();
+        let mut steps = union(&parts);
+        let max_hw0 = group.iter().map(|p| p.max_hw).fold(0.0, f64::max);
+        let prefix = steps.len();
+        steps.extend(more);
+        Some(Piece {
+            b,
+            k0: self.k,
+            t0: t,
+            prefix,
+            max_hw0,
+            path: group[0].path[..depth].to_vec(),
+            st,
+            k,
+            t: t_now,
+            steps,
+            max_hw: max_hw0.max(max_hw),
+            first_half: false,
+        })
+    }
 }
 
 /// The union of tubes that start at the same time and end at the same

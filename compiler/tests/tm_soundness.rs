@@ -28,7 +28,7 @@ use shieldc::flight::{Status, TubeStep};
 use shieldc::model::{self, Params, RefPoint};
 use shieldc::reach::{FlightProblem, Tube};
 use shieldc::spec::load_spec;
-use shieldc::split::{self, SplitConfig};
+use shieldc::split::{self, GroupMerge, SplitConfig};
 use shieldc::tm::{self, TmConfig};
 use std::path::Path;
 
@@ -279,6 +279,21 @@ fn split_tubes_contain_sampled_flights() {
     let (bad, n, _) = check_tube(&prob, &tube, &prob.guard.clone(), spec.grid.altitude, 300);
     eprintln!("split 0.8 guard: {bad}/{n} samples outside or not in Grd at t*");
     assert!(n >= 1000);
+    assert_eq!(bad, 0, "{bad} of {n} samples leave the tube");
+    // Merging groups of pieces where the whole does not merge (forced, and
+    // tried early, so that groups merge, merged groups fail and are cut,
+    // and the pieces finish without a merge of the whole).
+    let groups = SplitConfig {
+        max_pieces: 64,
+        merge_at: [1.0, 1.5, 2.0, 2.5],
+        group_merge: GroupMerge::Always,
+    };
+    let (tube, st) = split::tube(&prob, &cfg, &groups);
+    eprintln!("split 0.8 guard, group merges: {:?}, {st:?}", tube.status);
+    assert_eq!(tube.status, Status::Verified);
+    assert!(st.groups_merged > 0, "{st:?}");
+    let (bad, n, _) = check_tube(&prob, &tube, &prob.guard.clone(), spec.grid.altitude, 302);
+    eprintln!("split 0.8 guard, group merges: {bad}/{n} samples outside or not in Grd at t*");
     assert_eq!(bad, 0, "{bad} of {n} samples leave the tube");
     // A hover is its own x and y mirror: a quarter of the box computed.
     let mut hover = flight_problem(&spec, [0, 0]);
