@@ -1,7 +1,8 @@
 //! Subdivided Taylor-model tubes (`split::tube`) on one flight of a spec:
 //! verdict, pieces, tubes computed, time.
 //! Usage: tm_split SPEC.toml dr dc [max_pieces] [fraction]
-//! Env: MERGE=t1,t2,.. (merge times), GROUP_MERGE=never|always|at-once.
+//! Env: MERGE=t1,t2,.. (merge times), GROUP_MERGE=never|always|at-once,
+//! STEP=h (Taylor-model step).
 fn main() {
     let a: Vec<String> = std::env::args().collect();
     let spec = shieldc::spec::load_spec(std::path::Path::new(&a[1])).expect("spec");
@@ -27,7 +28,11 @@ fn main() {
         let m: Vec<f64> = v.split(',').map(|x| x.parse().unwrap()).collect();
         cfg.merge_at = core::array::from_fn(|i| m[i.min(m.len() - 1)]);
     }
-    let (tube, st) = shieldc::split::tube(&prob, &shieldc::tm::TmConfig::default(), &cfg);
+    let mut tm_cfg = shieldc::tm::TmConfig::default();
+    if let Ok(v) = std::env::var("STEP") {
+        tm_cfg.step = v.parse().unwrap();
+    }
+    let (tube, st) = shieldc::split::tube(&prob, &tm_cfg, &cfg);
     println!(
         "{:?} t*={:.3} steps={} max_hw_xy={:.3} pieces={}x{} runs={} groups_merged={} merged_at={:?} time={:.1}s",
         tube.status,

@@ -310,10 +310,10 @@ fn split_tubes_contain_sampled_flights() {
 
 /// MODEL.md's own guard, the whole 4×4 table, subdivided: every flight
 /// verified, and sampled flights of five displacements inside their tubes.
-/// Takes about 25 minutes on two cores, so it is not part of the default
+/// Takes about 10 minutes on two cores, so it is not part of the default
 /// suite: `cargo test --release -p shieldc --test tm_soundness -- --ignored`.
 #[test]
-#[ignore = "about 25 minutes on two cores"]
+#[ignore = "about 10 minutes on two cores"]
 fn thesis_guard_all_flights_verified_with_subdivision() {
     use shieldc::compile::{compile_flights, CompileConfig};
     let spec = spec();
