@@ -370,14 +370,10 @@ fn tube_of_part(
                 );
             }
             if tail.status == Status::Verified {
-                let parts: Vec<&[TubeStep]> = live.iter().map(|p| &p.steps[..]).collect();
-                let mut steps = union(&parts);
+                let (mut steps, max_hw) = union_of(&live);
                 steps.extend(tail.steps);
                 stats.merged_at = Some(t);
-                let max_hw = live
-                    .iter()
-                    .map(|p| p.max_hw)
-                    .fold(tail.max_half_width_xy, f64::max);
+                let max_hw = max_hw.max(tail.max_half_width_xy);
                 return (
                     Tube {
                         status: Status::Verified,
@@ -483,6 +479,14 @@ fn hull_of(pieces: &[Piece]) -> InitBox {
     InitBox::of(&hull)
 }
 
+/// The pieces' tubes so far as one (`union`) and its largest x/y
+/// half-width.
+fn union_of(pieces: &[Piece]) -> (Vec<TubeStep>, f64) {
+    let parts: Vec<&[TubeStep]> = pieces.iter().map(|p| &p.steps[..]).collect();
+    let max_hw = pieces.iter().map(|p| p.max_hw).fold(0.0, f64::max);
+    (union(&parts), max_hw)
+}
+
 /// Merging of subtrees of pieces paused at grid point `k`, each into one
 /// set run on to grid point `until`. The hull of a group's enclosures
 /// holds every solution from the group's pieces at `k`, so the flight from
@@ -551,9 +555,7 @@ impl Merger<'_> {
             return None;
         };
         self.stats.groups_merged += 1;
-        let parts: Vec<&[TubeStep]> = group.iter().map(|p| &p.steps[..]).collect();
-        let mut steps = union(&parts);
-        let max_hw0 = group.iter().map(|p| p.max_hw).fold(0.0, f64::max);
+        let (mut steps, max_hw0) = union_of(group);
         let prefix = steps.len();
         steps.extend(more);
         Some(Piece {

@@ -66,6 +66,26 @@ fn check<const N: usize>(name: &str, res: &TmN<N>, xi: &[f64; 9], tau: f64, trut
     );
 }
 
+/// The exact (f64) result of the named operation on values `a`, `b` and a
+/// positive `p` of functions its operands enclose (the identity for the
+/// changes of order or storage).
+fn exact(name: &str, a: f64, b: f64, p: f64) -> f64 {
+    match name {
+        "trunc" | "narrow" => a,
+        "add" => a + b,
+        "sub" => a - b,
+        "mul" | "mul2" => a * b,
+        "div" => a / p,
+        "recip" => 1.0 / p,
+        "sin" => a.sin(),
+        "cos" => a.cos(),
+        "atan" => a.atan(),
+        "sqrt" => p.sqrt(),
+        "scale" => a * -3.7,
+        _ => unreachable!("{name}"),
+    }
+}
+
 #[test]
 fn operations_enclose_pointwise() {
     let mut rng = ChaCha8Rng::seed_from_u64(7);
@@ -94,15 +114,6 @@ fn operations_enclose_pointwise() {
             let (xi, tau, [va, vb, vp], ua) = sample(&mut rng, [&a, &b, &pos]);
             for (name, res) in &ops {
                 let truth = match *name {
-                    "add" => va + vb,
-                    "sub" => va - vb,
-                    "mul" => va * vb,
-                    "div" => va / vp,
-                    "sin" => va.sin(),
-                    "cos" => va.cos(),
-                    "sqrt" => vp.sqrt(),
-                    "atan" => va.atan(),
-                    "scale" => va * -3.7,
                     "int" => {
                         // ∫_0^τ of the function with a constant remainder value.
                         let n = 200;
@@ -120,7 +131,7 @@ fn operations_enclose_pointwise() {
                         );
                         continue;
                     }
-                    _ => unreachable!(),
+                    _ => exact(name, va, vb, vp),
                 };
                 check(name, res, &xi, tau, truth);
             }
@@ -166,18 +177,7 @@ fn lower_orders_enclose_pointwise() {
             for _ in 0..30 {
                 let (xi, tau, [va, vb, vp], _) = sample(&mut rng, [&a, &b, &pos]);
                 for (name, res) in &ops {
-                    let truth = match *name {
-                        "trunc" => va,
-                        "mul" | "mul2" => va * vb,
-                        "add" => va + vb,
-                        "sin" => va.sin(),
-                        "cos" => va.cos(),
-                        "atan" => va.atan(),
-                        "sqrt" => vp.sqrt(),
-                        "div" => va / vp,
-                        _ => unreachable!(),
-                    };
-                    check(name, res, &xi, tau, truth);
+                    check(name, res, &xi, tau, exact(name, va, vb, vp));
                 }
             }
         }
@@ -212,20 +212,7 @@ fn compact_storage_encloses_pointwise() {
             for _ in 0..30 {
                 let (xi, tau, [va, vb, vp], _) = sample(&mut rng, [&a, &b, &pos]);
                 for (name, res) in &ops {
-                    let truth = match *name {
-                        "narrow" => va,
-                        "mul" => va * vb,
-                        "add" => va + vb,
-                        "sub" => va - vb,
-                        "sin" => va.sin(),
-                        "cos" => va.cos(),
-                        "atan" => va.atan(),
-                        "sqrt" => vp.sqrt(),
-                        "div" => va / vp,
-                        "recip" => 1.0 / vp,
-                        _ => unreachable!(),
-                    };
-                    check(name, res, &xi, tau, truth);
+                    check(name, res, &xi, tau, exact(name, va, vb, vp));
                 }
             }
         }

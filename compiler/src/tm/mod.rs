@@ -206,41 +206,61 @@ pub fn tm_step(p: &Params, rf: &RefPoint<Tm>, p0: &[Tm; 9], h: f64) -> Option<[T
     None
 }
 
-/// `D_e F` along every solution from the step's Taylor model `x` grown by
-/// the error box `zstep`, as models of order `order` in storage `N`.
-enum FieldJacobian {
-    Full(Box<[[Tm; 9]; 9]>),
-    Low(Box<[[poly::Tm2; 9]; 9]>),
-}
-
-impl FieldJacobian {
-    fn affine(&self) -> Option<AffM> {
-        match self {
-            FieldJacobian::Full(j) => AffM::from_tms(j),
-            FieldJacobian::Low(j) => AffM::from_tms(j),
-        }
-    }
-    fn range(&self, i: usize, j: usize) -> Iv {
-        match self {
-            FieldJacobian::Full(m) => m[i][j].range(),
-            FieldJacobian::Low(m) => m[i][j].range(),
-        }
-    }
-}
-
-/// Forward-mode AD over Taylor models in storage of `N` coefficients.
-fn field_jacobian<const N: usize>(
+/// The flow Jacobian's bound for the error propagation: `D_e F` along
+/// every solution from the step's Taylor model `x` grown by the error box
+/// `zstep` (forward-mode AD over Taylor models in storage of `N`
+/// coefficients, at `cfg.jacobian_order`), kept affine in `ξ` or as ranges
+/// (`cfg.affine_errors`), and entrywise never looser than the interval
+/// Jacobian `jac_iv` over the a-priori box (`jac0` its midpoint–radius form).
+fn tm_jacobian<const N: usize>(
     p: &Params,
+    cfg: &TmConfig,
     rf_tm: &RefPoint<Tm>,
     x: &[Tm; 9],
     zstep: &[f64; 9],
-    order: usize,
-) -> [[poly::TmN<N>; 9]; 9] {
+    jac_iv: &[[Iv; 9]; 9],
+    jac0: &MR,
+) -> Result<AffM, StepFail> {
+    let order = cfg.jacobian_order;
     let rd = rf_tm.map(|t| Dual::konst(t.narrow::<N>(order)));
     let xd: [Dual<poly::TmN<N>>; 9] =
         core::array::from_fn(|i| Dual::var(x[i].add_iv(Iv::sym(zstep[i])).narrow::<N>(order), i));
     let out = model::deviation_field(p, &rd, &xd);
-    core::array::from_fn(|i| out[i].d)
+    let jt: [[poly::TmN<N>; 9]; 9] = core::array::from_fn(|i| out[i].d);
+    if cfg.affine_errors {
+        let mut a = AffM::from_tms(&jt).ok_or(StepFail::Retry)?;
+        // Entrywise, keep whichever enclosure wraps less: the affine one
+        // (wrapped part `r`) or the interval over the a-priori box (mid
+        // ± rad). Each encloses J_ij along every solution, for each ξ.
+        for i in 0..9 {
+            for j in 0..9 {
+                if !(a.r[(i, j)] <= jac0.rad[(i, j)]) {
+                    a.a0[(i, j)] = jac0.mid[(i, j)];
+                    for v in 0..9 {
+                        a.ai[v][(i, j)] = 0.0;
+                    }
+                    a.r[(i, j)] = jac0.rad[(i, j)];
+                }
+            }
+        }
+        Ok(a)
+    } else {
+        // Ranges, intersected with the interval Jacobian over the
+        // a-priori box (both enclose D_e F along every solution).
+        let jr: [[Iv; 9]; 9] = core::array::from_fn(|i| {
+            core::array::from_fn(|j| {
+                let a = jt[i][j].range();
+                let b = jac_iv[i][j];
+                let (lo, hi) = (a.lo.max(b.lo), a.hi.min(b.hi));
+                if a.is_finite() && lo <= hi {
+                    Iv::new(lo, hi)
+                } else {
+                    b
+                }
+            })
+        });
+        Ok(aff_of_mr(&MR::from_iv(&jr)))
+    }
 }
 
 struct StepOut {
@@ -296,56 +316,10 @@ fn try_step(
         // t0 + hτ, in x(ξ, τ) + [Y]|z| ⊆ x(ξ, τ) + zstep: evaluate D_e F on
         // that Taylor model (forward-mode AD over Tm): an enclosure of the
         // Jacobian along every such solution, pointwise in ξ.
-        let jt = if cfg.jacobian_order >= 3 {
-            FieldJacobian::Full(Box::new(field_jacobian(
-                p,
-                &rf_tm,
-                &x,
-                &zstep,
-                cfg.jacobian_order,
-            )))
+        if cfg.jacobian_order >= 3 {
+            tm_jacobian::<{ poly::NC }>(p, cfg, &rf_tm, &x, &zstep, &jac_iv, &jac0)?
         } else {
-            FieldJacobian::Low(Box::new(field_jacobian(
-                p,
-                &rf_tm,
-                &x,
-                &zstep,
-                cfg.jacobian_order,
-            )))
-        };
-        if cfg.affine_errors {
-            let mut a = jt.affine().ok_or(StepFail::Retry)?;
-            // Entrywise, keep whichever enclosure wraps less: the affine one
-            // (wrapped part `r`) or the interval over the a-priori box (mid
-            // ± rad). Each encloses J_ij along every solution, for each ξ.
-            for i in 0..9 {
-                for j in 0..9 {
-                    if !(a.r[(i, j)] <= jac0.rad[(i, j)]) {
-                        a.a0[(i, j)] = jac0.mid[(i, j)];
-                        for v in 0..9 {
-                            a.ai[v][(i, j)] = 0.0;
-                        }
-                        a.r[(i, j)] = jac0.rad[(i, j)];
-                    }
-                }
-            }
-            a
-        } else {
-            // Ranges, intersected with the interval Jacobian over the
-            // a-priori box (both enclose D_e F along every solution).
-            let jt: [[Iv; 9]; 9] = core::array::from_fn(|i| {
-                core::array::from_fn(|j| {
-                    let a = jt.range(i, j);
-                    let b = jac_iv[i][j];
-                    let (lo, hi) = (a.lo.max(b.lo), a.hi.min(b.hi));
-                    if a.is_finite() && lo <= hi {
-                        Iv::new(lo, hi)
-                    } else {
-                        b
-                    }
-                })
-            });
-            aff_of_mr(&MR::from_iv(&jt))
+            tm_jacobian::<{ poly::NC2 }>(p, cfg, &rf_tm, &x, &zstep, &jac_iv, &jac0)?
         }
     } else {
         aff_of_mr(&jac0)
