@@ -106,6 +106,7 @@ pub enum GroupMerge {
     /// Only if the whole set failed within one grid step (its box is far
     /// too big yet): see `tube_of_part`.
     WhenWholeFailsAtOnce,
+    /// Whenever the whole set fails (the default).
     Always,
 }
 
@@ -116,7 +117,7 @@ impl Default for SplitConfig {
         SplitConfig {
             max_pieces: 1,
             merge_at: [2.0, 2.5, 3.0, 4.0],
-            group_merge: GroupMerge::WhenWholeFailsAtOnce,
+            group_merge: GroupMerge::Always,
         }
     }
 }
@@ -385,13 +386,14 @@ fn tube_of_part(
                 );
             }
         }
-        // If the whole set could not be carried even one step on (its box
-        // is far too big yet), merge subtrees instead, each until the next
-        // pause point. Not when it failed later: the groups' boxes are
-        // looser than their pieces' and then tend to spoil the next merge
-        // of the whole (measured: (0, 1) 74 s → 58 s with this rule,
-        // (1, 1) 150 s → 136 s, against no gain on (1, 1) with groups
-        // always; (3, 2), which merges whole at 2 s, unchanged).
+        // Where the whole set cannot be merged yet, merge subtrees instead,
+        // each until the next pause point (default: always; measured with
+        // the guided remainders of `tm::tm_step_guided`, one core: (0, 1)
+        // 70.3 s → 50.7 s, (1, 1) 130.6 s → 105.6 s against merging groups
+        // only when the whole fails within one grid step, which with
+        // these tighter steps it no longer does: it fails at 2.04 s and
+        // 2.18 s instead of at once. Before those, the one-step rule was
+        // the better one.)
         let groups = match cfg.group_merge {
             GroupMerge::Never => false,
             GroupMerge::WhenWholeFailsAtOnce => at_once,

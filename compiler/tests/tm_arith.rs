@@ -301,9 +301,12 @@ fn deviation_field_encloses() {
     }
 }
 
-/// The validated step encloses f64 simulations from sampled initial states.
+/// The validated step encloses f64 simulations from sampled initial
+/// states, whatever estimate of the field's Jacobian guides its first
+/// candidate remainder (none, zero, the engine's kind, far too large).
 #[test]
 fn tm_step_encloses_simulation() {
+    type M9 = nalgebra::SMatrix<f64, 9, 9>;
     let p = model::Params::default();
     let leg = model::Leg::new(&p, [0.0, 0.0, 10.0], [10.0, 10.0, 10.0]);
     let guard = [1.0, 1.0, 0.5, 0.5, 0.5, 0.5, 0.1, 0.1, 0.1];
@@ -311,7 +314,25 @@ fn tm_step_encloses_simulation() {
     let rf = shieldc::tm::reference_tm(&p, &leg, t0, h);
     let x0: [Tm; 9] = core::array::from_fn(|i| Tm::xi(i, 0.0, guard[i]));
     let x = shieldc::tm::tm_step(&p, &rf, &x0, h).expect("step validates");
-    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let guides = [M9::zeros(), M9::from_element(0.05), M9::from_element(2.0)];
+    for (g, hj) in guides.iter().enumerate() {
+        let xg = shieldc::tm::tm_step_guided(&p, &rf, &x0, h, Some(hj)).expect("step validates");
+        step_encloses(&p, &leg, &guard, t0, h, &xg, 10 + g as u64);
+    }
+    step_encloses(&p, &leg, &guard, t0, h, &x, 3);
+}
+
+fn step_encloses(
+    p: &model::Params,
+    leg: &model::Leg,
+    guard: &[f64; 9],
+    t0: f64,
+    h: f64,
+    x: &[Tm; 9],
+    seed: u64,
+) {
+    let (p, leg) = (*p, *leg);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
     for _ in 0..300 {
         let (xi, _) = point(&mut rng);
         let xr0 = model::reference_state(&model::reference(&p, &leg, t0));

@@ -165,6 +165,21 @@ impl Tm {
 /// Validated Taylor-model flow over one step from the polynomials `p0`
 /// (in `ξ`): returns `x` with the solution in `x` for all `(ξ, τ)`.
 pub fn tm_step(p: &Params, rf: &RefPoint<Tm>, p0: &[Tm; 9], h: f64) -> Option<[Tm; 9]> {
+    tm_step_guided(p, rf, p0, h, None)
+}
+
+/// [`tm_step`], with `hj ≥ h |∂F/∂e|` entrywise (an estimate suffices:
+/// it only picks the first remainder tried) to aim the first candidate
+/// remainder at the fixed point of `W = w₀ + hj W` instead of growing it
+/// from `w₀` (the remainders of the components feed each other through
+/// the field: position's through velocity's, and so on).
+pub fn tm_step_guided(
+    p: &Params,
+    rf: &RefPoint<Tm>,
+    p0: &[Tm; 9],
+    h: f64,
+    hj: Option<&lohner::M9>,
+) -> Option<[Tm; 9]> {
     let mut x = *p0;
     // Each application fixes one more power of τ (x₀ = P_k is right to
     // τ⁰), so after KT the kept polynomial is the fixed point up to
@@ -175,6 +190,19 @@ pub fn tm_step(p: &Params, rf: &RefPoint<Tm>, p0: &[Tm; 9], h: f64) -> Option<[T
     // Candidate remainder from one more application.
     let y = picard(p, rf, p0, &x, h);
     let mut w: [Iv; 9] = core::array::from_fn(|i| (y[i] - x[i]).range());
+    // Only a contracting guide has a fixed point to aim at (the engine's
+    // has row sums < MAX_STEP_NORM).
+    let norm = |m: &lohner::M9| m.row_iter().map(|r| r.abs().sum()).fold(0.0, f64::max);
+    if let Some(hj) = hj.filter(|m| norm(m) < 1.0) {
+        let m0 = nalgebra::SVector::<f64, 9>::from_fn(|i, _| w[i].mag());
+        let mut wf = m0;
+        for _ in 0..8 {
+            wf = m0 + hj.abs() * wf;
+        }
+        if wf.iter().all(|v| v.is_finite()) {
+            w = core::array::from_fn(|i| w[i] + Iv::sym(wf[i] - m0[i]));
+        }
+    }
     for _ in 0..12 {
         if !w.iter().all(|v| v.is_finite()) {
             return None;
@@ -285,7 +313,6 @@ fn try_step(
     }
     let h = t1 - t0;
     let rf_tm = reference_tm(p, &prob.leg, t0, h);
-    let x = tm_step(p, &rf_tm, poly, h).ok_or(StepFail::Retry)?;
     // Box containing the whole set at t0, for the error propagation.
     let prange: [Iv; 9] = core::array::from_fn(|i| poly[i].range());
     let b: [f64; 9] = core::array::from_fn(|i| (prange[i].mag() + hull[i]).next_up());
@@ -302,6 +329,7 @@ fn try_step(
     if !(norm < lohner::MAX_STEP_NORM) {
         return Err(StepFail::Retry);
     }
+    let x = tm_step_guided(p, &rf_tm, poly, h, Some(&n_abs)).ok_or(StepFail::Retry)?;
     let c = (norm.exp() - 1.0) * (1.0 + 1e-12) + TINY;
     // |Y(s) - I| ≤ exp(s A) - I ≤ exp(h A) - I entrywise, A = |J| over the
     // a-priori box (comparison with the positive system: the Picard
