@@ -19,6 +19,7 @@ const TABLE_SOURCES: &[&str] = &[
     "reach.rs",
     "scalar.rs",
     "spec.rs",
+    "split.rs",
     "symmetry.rs",
     "table.rs",
     "tm/affine.rs",
