@@ -398,11 +398,16 @@ pub(crate) fn girard<G: Copy>(
     }
 }
 
+/// `‖m‖∞`, the largest row sum, of a non-negative matrix.
+pub(crate) fn row_sum_norm(m: &M9) -> f64 {
+    m.row_iter().map(|r| r.sum()).fold(0.0f64, f64::max)
+}
+
 /// `[M] ⊇ Dphi_h` over the box, given `[J]`.
 fn flow_jacobian(j: &MR, h: f64, terms: usize) -> Option<MR> {
     // [Y] = I ± (exp(h|J|) - I), entrywise, from the comparison system.
     let n_abs = (j.mid.abs() + j.rad) * h;
-    let norm = n_abs.row_iter().map(|r| r.sum()).fold(0.0f64, f64::max);
+    let norm = row_sum_norm(&n_abs);
     // NaN compares false, so a NaN norm also refuses the step.
     if norm.is_nan() || norm >= MAX_STEP_NORM {
         return None;

@@ -258,11 +258,8 @@ fn tube_of_part(
         let mut next: Vec<Piece> = Vec::new();
         // Depth-first, lower half first: deterministic.
         let mut stack: Vec<Piece> = live.into_iter().rev().collect();
-        for pc in stack.iter_mut() {
-            pc.first_half = false;
-        }
         while let Some(mut pc) = stack.pop() {
-            if target.is_some() && Some(pc.k) == target {
+            if Some(pc.k) == target {
                 // A merged group, already run to here.
                 next.push(pc);
                 continue;

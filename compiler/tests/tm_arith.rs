@@ -331,23 +331,22 @@ fn step_encloses(
     x: &[Tm; 9],
     seed: u64,
 ) {
-    let (p, leg) = (*p, *leg);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     for _ in 0..300 {
         let (xi, _) = point(&mut rng);
-        let xr0 = model::reference_state(&model::reference(&p, &leg, t0));
+        let xr0 = model::reference_state(&model::reference(p, leg, t0));
         let mut s: [f64; 9] = core::array::from_fn(|i| xr0[i] + guard[i] * xi[i]);
         let n = 100;
         let dt = h / n as f64;
         for k in 0..=n {
             let t = t0 + k as f64 * dt;
-            let xr = model::reference_state(&model::reference(&p, &leg, t));
+            let xr = model::reference_state(&model::reference(p, leg, t));
             let tau = k as f64 / n as f64;
             for i in 0..9 {
                 check("step", &x[i], &xi, tau, s[i] - xr[i]);
             }
             if k < n {
-                s = model::simulate(&p, &leg, s, t, t + dt, 1, |_, _| {});
+                s = model::simulate(p, leg, s, t, t + dt, 1, |_, _| {});
             }
         }
     }

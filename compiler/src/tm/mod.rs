@@ -192,12 +192,12 @@ pub fn tm_step_guided(
     let mut w: [Iv; 9] = core::array::from_fn(|i| (y[i] - x[i]).range());
     // Only a contracting guide has a fixed point to aim at (the engine's
     // has row sums < MAX_STEP_NORM).
-    let norm = |m: &lohner::M9| m.row_iter().map(|r| r.abs().sum()).fold(0.0, f64::max);
-    if let Some(hj) = hj.filter(|m| norm(m) < 1.0) {
+    let hj = hj.map(|m| m.abs());
+    if let Some(hj) = hj.filter(|m| reach::row_sum_norm(m) < 1.0) {
         let m0 = nalgebra::SVector::<f64, 9>::from_fn(|i, _| w[i].mag());
         let mut wf = m0;
         for _ in 0..8 {
-            wf = m0 + hj.abs() * wf;
+            wf = m0 + hj * wf;
         }
         if wf.iter().all(|v| v.is_finite()) {
             w = core::array::from_fn(|i| w[i] + Iv::sym(wf[i] - m0[i]));
@@ -325,7 +325,7 @@ fn try_step(
     }
     // [Y] over the step: |Y - I| ≤ c entrywise (see reach::flow_jacobian).
     let n_abs = (jac0.mid.abs() + jac0.rad) * h;
-    let norm = n_abs.row_iter().map(|r| r.sum()).fold(0.0f64, f64::max);
+    let norm = reach::row_sum_norm(&n_abs);
     if !(norm < lohner::MAX_STEP_NORM) {
         return Err(StepFail::Retry);
     }
