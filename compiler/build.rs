@@ -22,10 +22,6 @@ const TABLE_SOURCES: &[&str] = &[
     "split.rs",
     "symmetry.rs",
     "table.rs",
-    "tm/affine.rs",
-    "tm/lohner.rs",
-    "tm/mod.rs",
-    "tm/poly.rs",
 ];
 
 fn main() {
@@ -34,11 +30,17 @@ fn main() {
         .iter()
         .map(|f| root.join("src").join(f))
         .collect();
-    // The runtime's writer and format constants: all of runtime/src.
-    if let Ok(rd) = std::fs::read_dir(root.join("../runtime/src")) {
-        for e in rd.flatten() {
-            if e.path().extension().is_some_and(|x| x == "rs") {
-                files.push(e.path());
+    // The Taylor-model engine (all of src/tm, so that a new module there
+    // cannot be missed) and the runtime's writer and format constants (all
+    // of runtime/src).
+    for dir in [root.join("src/tm"), root.join("../runtime/src")] {
+        // A directory is scanned whole by cargo: added files count too.
+        println!("cargo:rerun-if-changed={}", dir.display());
+        if let Ok(rd) = std::fs::read_dir(dir) {
+            for e in rd.flatten() {
+                if e.path().extension().is_some_and(|x| x == "rs") {
+                    files.push(e.path());
+                }
             }
         }
     }

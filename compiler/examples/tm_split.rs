@@ -2,7 +2,8 @@
 //! verdict, pieces, tubes computed, time.
 //! Usage: tm_split SPEC.toml dr dc [max_pieces] [fraction]
 //! Env: MERGE=t1,t2,.. (merge times), GROUP_MERGE=never|always|at-once,
-//! STEP=h (Taylor-model step).
+//! STEP=h (Taylor-model step), INITIAL=n (initial pieces of the whole box),
+//! REFRAME=t|none (reframing time).
 fn main() {
     let a: Vec<String> = std::env::args().collect();
     let spec = shieldc::spec::load_spec(std::path::Path::new(&a[1])).expect("spec");
@@ -28,13 +29,19 @@ fn main() {
         let m: Vec<f64> = v.split(',').map(|x| x.parse().unwrap()).collect();
         cfg.merge_at = core::array::from_fn(|i| m[i.min(m.len() - 1)]);
     }
+    if let Ok(v) = std::env::var("INITIAL") {
+        cfg.initial_pieces = v.parse().unwrap();
+    }
+    if let Ok(v) = std::env::var("REFRAME") {
+        cfg.reframe_at = v.parse().ok();
+    }
     let mut tm_cfg = shieldc::tm::TmConfig::default();
     if let Ok(v) = std::env::var("STEP") {
         tm_cfg.step = v.parse().unwrap();
     }
     let (tube, st) = shieldc::split::tube(&prob, &tm_cfg, &cfg);
     println!(
-        "{:?} t*={:.3} steps={} max_hw_xy={:.3} pieces={}x{} runs={} groups_merged={} merged_at={:?} time={:.1}s",
+        "{:?} t*={:.3} steps={} max_hw_xy={:.3} pieces={}x{} runs={} groups_merged={} merged_at={:?} reframed_at={:?} time={:.1}s",
         tube.status,
         tube.t_end,
         tube.steps.len(),
@@ -44,6 +51,7 @@ fn main() {
         st.runs,
         st.groups_merged,
         st.merged_at,
+        st.reframed_at,
         t0.elapsed().as_secs_f64()
     );
 }

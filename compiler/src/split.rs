@@ -26,6 +26,16 @@
 //! [`GroupMerge`]): a merged group is a piece whose box is given at the
 //! merge time instead of at 0, and is cut and restarted there if it fails.
 //!
+//! Reframing (`SplitConfig::reframe_at`, 0.5 s): box hulls cannot merge
+//! before ~2 s, because the box around the sheared set holds states far
+//! off it. So the box starts in `initial_pieces` pieces (64 of the whole
+//! box: their error zonotopes must be small), which at 0.5 s are restarted
+//! as one set in the frame of the linearised flow (`tm::frame`, a box of
+//! frame coordinates `η`). If that set fails, it is cut in `η` and its
+//! pieces restart at 0.5 s, like a merged group; later merges are box
+//! hulls again. On MODEL.md's guard most flights then verify from the
+//! framed set at once (measured in docs/BENCHMARKS.md).
+//!
 //! Symmetry: a flight along an axis (or a hover) is its own mirror image
 //! (`symmetry`, "A flight's own mirrors"), so only half (a quarter) of the
 //! box is computed and the tube is closed under the mirrors.
@@ -33,7 +43,10 @@
 use crate::flight::{Status, TubeStep, Unverified};
 use crate::reach::{self, Driven, FlightProblem, Span, Tube};
 use crate::symmetry::SelfMirrors;
+use crate::tm::frame::Frame;
+use crate::tm::lohner::M9;
 use crate::tm::{self, InitBox, TmConfig, TmState};
+use std::sync::Arc;
 
 /// Which component to bisect, in order of preference among the widest
 /// (relative to the guard): lateral velocity and position first, since
@@ -81,6 +94,9 @@ pub struct SplitStats {
     pub merged_at: Option<f64>,
     /// Groups of pieces merged into one before that (`GroupMerge`).
     pub groups_merged: usize,
+    /// Time at which the pieces were restarted as one set in a frame, if
+    /// they were (`SplitConfig::reframe_at`).
+    pub reframed_at: Option<f64>,
 }
 
 /// Tuning of the subdivision; soundness does not depend on it.
@@ -95,6 +111,16 @@ pub struct SplitConfig {
     pub merge_at: [f64; 4],
     /// When to merge subtrees of pieces where the whole cannot be merged.
     pub group_merge: GroupMerge,
+    /// Pieces of the whole box to start from (rounded down to a power of
+    /// two, at most `max_pieces`): a reframing needs pieces whose error
+    /// zonotopes are small, not pieces that just survive (measured on
+    /// (0, 1): from 32 pieces of the half box the η box at 0.5 s is within
+    /// 10% of the sampled set's in x, from 6 it is 45% larger).
+    pub initial_pieces: usize,
+    /// Time (s) at which the pieces are restarted as one set in the frame
+    /// of the linearised flow (`tm::frame`), which is then cut where it
+    /// fails. `None`: never.
+    pub reframe_at: Option<f64>,
 }
 
 /// When, at a merge time where the whole set cannot be merged, subtrees of
@@ -118,15 +144,21 @@ impl Default for SplitConfig {
             max_pieces: 1,
             merge_at: [2.0, 2.5, 3.0, 4.0],
             group_merge: GroupMerge::Always,
+            initial_pieces: 64,
+            reframe_at: Some(0.5),
         }
     }
 }
 
-/// A piece of the set: the box `b` of deviations at grid point `k0` (time
-/// `t0`: 0 for a piece of the initial box, a merge time for a merged group
-/// of pieces), its set now at grid point `k` (time `t`), and its tube.
+/// A piece of the set: the box `b` of deviations (or of frame coordinates)
+/// at grid point `k0` (time `t0`: 0 for a piece of the initial box, a merge
+/// time for a merged group of pieces or the framed whole), its set now at
+/// grid point `k` (time `t`), and its tube.
 struct Piece {
     b: InitBox,
+    /// The frame `b` is given in (`tm::frame`), if the piece comes from a
+    /// merge restarted in one; otherwise `b` is in deviation coordinates.
+    frame: Option<Arc<Frame>>,
     k0: u64,
     t0: f64,
     /// Steps of the tube before `t0`, and their largest x/y half-width.
@@ -150,6 +182,7 @@ impl Piece {
         Piece {
             st: TmState::from_box(&b),
             b,
+            frame: None,
             k0: 0,
             t0: 0.0,
             prefix: 0,
@@ -165,13 +198,20 @@ impl Piece {
 
     /// Its two halves, restarted from where it started.
     fn halves(&self, guard: &[f64; 9]) -> [Piece; 2] {
-        let (l, r) = halves(&self.b, cut_axis(&self.b, guard));
+        // Frame coordinates are already scaled to the guard.
+        let scale = if self.frame.is_some() {
+            [1.0; 9]
+        } else {
+            *guard
+        };
+        let (l, r) = halves(&self.b, cut_axis(&self.b, &scale));
         [(l, false), (r, true)].map(|(b, upper)| {
             let mut path = self.path.clone();
             path.push(upper);
             Piece {
-                st: TmState::from_box(&b),
+                st: start_state(&self.frame, &b),
                 b,
+                frame: self.frame.clone(),
                 path,
                 k: self.k0,
                 t: self.t0,
@@ -202,9 +242,12 @@ pub fn tube(prob: &FlightProblem, tm_cfg: &TmConfig, cfg: &SplitConfig) -> (Tube
     }
     let (tube, mut stats) = tube_of_part(prob, tm_cfg, cfg, whole, own);
     stats.images = own.order();
-    // After a merge the set was restarted from a closed box and holds the
-    // images already.
-    let until = stats.merged_at.unwrap_or(f64::INFINITY);
+    // After a merge (or the reframing) the set was restarted from a closed
+    // set and holds the images already.
+    let until = stats
+        .merged_at
+        .or(stats.reframed_at)
+        .unwrap_or(f64::INFINITY);
     let steps = tube
         .steps
         .iter()
@@ -234,19 +277,28 @@ fn tube_of_part(
     let step = tm_cfg.step;
     let trace = std::env::var("SPLIT_TRACE").is_ok();
     let mut stats = SplitStats::default();
-    // Pause points: the merge times' grid points, then the flight's end.
-    let mut targets: Vec<Option<u64>> = Vec::new();
+    // Pause points: the reframing's and the merge times' grid points (before
+    // `T(d)`), then the flight's end.
     let n_before = (big_t / step).ceil().max(1.0) as u64;
-    for &tm in &cfg.merge_at {
-        let k = (1..n_before).find(|&k| reach::grid_time(big_t, step, k) >= tm);
-        if let Some(k) = k {
-            if targets.last().is_none_or(|&l| l < Some(k)) {
-                targets.push(Some(k));
-            }
+    let grid_k = |tm: f64| (1..n_before).find(|&k| reach::grid_time(big_t, step, k) >= tm);
+    let reframe_k = cfg.reframe_at.and_then(grid_k);
+    let mut ks: Vec<u64> = cfg.merge_at.iter().filter_map(|&tm| grid_k(tm)).collect();
+    ks.extend(reframe_k);
+    ks.sort_unstable();
+    ks.dedup();
+    let mut targets: Vec<Option<u64>> = ks.into_iter().map(Some).collect();
+    targets.push(None);
+    // The initial pieces: whole levels of bisection of the part.
+    let wanted = (cfg.initial_pieces / own.order())
+        .min(cfg.max_pieces)
+        .max(1);
+    let mut live = vec![Piece::root(whole, &prob.guard)];
+    while live.len() * 2 <= wanted {
+        live = live.iter().flat_map(|p| p.halves(&prob.guard)).collect();
+        for p in live.iter_mut() {
+            p.first_half = false;
         }
     }
-    targets.push(None);
-    let mut live = vec![Piece::root(whole, &prob.guard)];
     let mut finished: Vec<(Piece, Tube)> = Vec::new();
     let fail = |status, t_end, steps| Tube {
         status,
@@ -355,7 +407,24 @@ fn tube_of_part(
             min_end: 0.0,
         };
         stats.runs += 1;
-        let merged = tm::run_span(prob, tm_cfg, TmState::from_box(&merged_box), &span).0;
+        // At the reframing, the whole in the frame of the linearised flow
+        // (if it can be had: otherwise this is a merge like the others).
+        let basis = (Some(k) == reframe_k)
+            .then(|| tm::frame::secant_frame(prob, t))
+            .flatten();
+        let (frame, eta) = restart_of(&live, &own.images(), merged_box, basis.as_ref());
+        if trace {
+            if let Some(f) = &frame {
+                let w: Vec<String> = (0..9)
+                    .map(|i| format!("[{:.2},{:.2}]", eta.lo[i], eta.hi[i]))
+                    .collect();
+                eprintln!("reframe at {t:.2}: eta {} res {:?}", w.join(","), f.res);
+            }
+        }
+        if frame.is_some() {
+            stats.reframed_at = Some(t);
+        }
+        let merged = tm::run_span(prob, tm_cfg, start_state(&frame, &eta), &span).0;
         let mut at_once = true;
         if let Driven::Done(tail) = merged {
             at_once = tail.t_end <= reach::grid_time(big_t, step, k + 1);
@@ -382,6 +451,27 @@ fn tube_of_part(
                     stats,
                 );
             }
+        }
+        if let Some(f) = &frame {
+            // The framed whole replaces the pieces, to be cut where it
+            // fails. (Its pieces are closed under the mirrors together.)
+            let (steps, max_hw0) = union_of(&live);
+            live = vec![Piece {
+                st: start_state(&Some(f.clone()), &eta),
+                b: eta,
+                frame: Some(f.clone()),
+                k0: k,
+                t0: t,
+                prefix: steps.len(),
+                max_hw0,
+                path: Vec::new(),
+                k,
+                t,
+                steps,
+                max_hw: max_hw0,
+                first_half: false,
+            }];
+            continue;
         }
         // Where the whole set cannot be merged yet, merge subtrees instead,
         // each until the next pause point (default: always; measured with
@@ -438,7 +528,7 @@ fn tube_of_part(
                     pause_k: None,
                     min_end: t_star,
                 };
-                let out = tm::run_span(prob, tm_cfg, TmState::from_box(&pc.b), &span).0;
+                let out = tm::run_span(prob, tm_cfg, start_state(&pc.frame, &pc.b), &span).0;
                 let Driven::Done(again) = out else {
                     unreachable!("a span without a pause point paused")
                 };
@@ -464,6 +554,34 @@ fn tube_of_part(
         ),
         stats,
     )
+}
+
+/// The set of the box `b`, in deviation coordinates or in `frame`. (A
+/// frame's set of a sub-box is finite if the whole's was: the bounds only
+/// shrink.)
+fn start_state(frame: &Option<Arc<Frame>>, b: &InitBox) -> TmState {
+    match frame {
+        None => TmState::from_box(b),
+        // Fail closed (the piece diverges at once).
+        Some(f) => f.state(b).unwrap_or_else(TmState::unbounded),
+    }
+}
+
+/// The set restarting `pieces` (and their images under `images`, the
+/// identity first) at their common time: a box of `η` in the frame
+/// `basis` (`tm::frame`) if one is given and the bounds are finite,
+/// otherwise `hull`, the box hull of them all.
+fn restart_of(
+    pieces: &[Piece],
+    images: &[[f64; 9]],
+    hull: InitBox,
+    basis: Option<&(M9, M9)>,
+) -> (Option<Arc<Frame>>, InitBox) {
+    let sets: Vec<&TmState> = pieces.iter().map(|p| &p.st).collect();
+    match basis.and_then(|(b, c)| tm::frame::restart(&sets, images, &hull, (b, c))) {
+        Some((f, eta)) => (Some(Arc::new(f)), eta),
+        None => (None, hull),
+    }
 }
 
 /// The box hull of the pieces' enclosures (`range(P) + box(Z)`).
@@ -559,6 +677,7 @@ impl Merger<'_> {
         steps.extend(more);
         Some(Piece {
             b,
+            frame: None,
             k0: self.k,
             t0: t,
             prefix,

@@ -112,6 +112,32 @@ impl SelfMirrors {
         }
     }
 
+    /// The sign vectors of the mirrors' group (the identity first): a set
+    /// closed under the mirrors is the union of these images of its
+    /// fundamental part.
+    pub fn images(self) -> Vec<[f64; 9]> {
+        let sign = |comps: [usize; 4]| {
+            let mut s = [1.0; 9];
+            for i in comps {
+                s[i] = -1.0;
+            }
+            s
+        };
+        let mut out = vec![[1.0; 9]];
+        if self.x {
+            out.push(sign(X_COMPONENTS));
+        }
+        if self.y {
+            let sy = sign(Y_COMPONENTS);
+            let n = out.len();
+            for k in 0..n {
+                let v: [f64; 9] = core::array::from_fn(|i| out[k][i] * sy[i]);
+                out.push(v);
+            }
+        }
+        out
+    }
+
     /// [`SelfMirrors::close_box`] of a tube step.
     pub fn close(self, step: &TubeStep) -> TubeStep {
         let mut s = step.clone();

@@ -261,13 +261,18 @@ fn split_tubes_contain_sampled_flights() {
     prob.guard = prob.guard.map(|g| 0.8 * g);
     let cfg = TmConfig::default();
     assert_ne!(tm::tube(&prob, &cfg).status, Status::Verified);
+    // Without the reframing (`tm::frame`): pieces merged in a box hull.
     let small = SplitConfig {
         max_pieces: 2,
+        initial_pieces: 1,
+        reframe_at: None,
         ..SplitConfig::default()
     };
     assert_ne!(split::tube(&prob, &cfg, &small).0.status, Status::Verified);
     let big = SplitConfig {
         max_pieces: 64,
+        initial_pieces: 1,
+        reframe_at: None,
         ..SplitConfig::default()
     };
     let (tube, st) = split::tube(&prob, &cfg, &big);
@@ -287,6 +292,8 @@ fn split_tubes_contain_sampled_flights() {
         max_pieces: 64,
         merge_at: [1.0, 1.5, 2.0, 2.5],
         group_merge: GroupMerge::Always,
+        initial_pieces: 1,
+        reframe_at: None,
     };
     let (tube, st) = split::tube(&prob, &cfg, &groups);
     eprintln!("split 0.8 guard, group merges: {:?}, {st:?}", tube.status);
@@ -295,10 +302,45 @@ fn split_tubes_contain_sampled_flights() {
     let (bad, n, _) = check_tube(&prob, &tube, &prob.guard.clone(), spec.grid.altitude, 302);
     eprintln!("split 0.8 guard, group merges: {bad}/{n} samples outside or not in Grd at t*");
     assert_eq!(bad, 0, "{bad} of {n} samples leave the tube");
+    // Reframed at 0.5 s (the default): the pieces' union, with its mirror
+    // image, restarted in the frame of the linearised flow. From 4 pieces
+    // of the half box it verifies at once; from the half box alone the
+    // framed set fails and is cut in frame coordinates, and those pieces
+    // merge again (in a box hull) later.
+    for (initial, whole_at_once, seed) in [(8, true, 303), (2, false, 304)] {
+        let framed = SplitConfig {
+            max_pieces: 64,
+            initial_pieces: initial,
+            ..SplitConfig::default()
+        };
+        let (tube, st) = split::tube(&prob, &cfg, &framed);
+        eprintln!(
+            "split 0.8 guard, reframed from {initial}: {:?}, {st:?}",
+            tube.status
+        );
+        assert_eq!(tube.status, Status::Verified);
+        if whole_at_once {
+            assert!(st.merged_at.is_some_and(|t| t < 0.6), "{st:?}");
+        } else {
+            assert!(
+                st.reframed_at.is_some() && st.merged_at.is_some_and(|t| t > 0.6),
+                "{st:?}"
+            );
+        }
+        let (bad, n, _) = check_tube(&prob, &tube, &prob.guard.clone(), spec.grid.altitude, seed);
+        eprintln!("split 0.8 guard, reframed from {initial}: {bad}/{n} samples outside or not in Grd at t*");
+        assert!(n >= 1000);
+        assert_eq!(bad, 0, "{bad} of {n} samples leave the tube");
+    }
     // A hover is its own x and y mirror: a quarter of the box computed.
     let mut hover = flight_problem(&spec, [0, 0]);
     hover.guard = hover.guard.map(|g| 0.8 * g);
-    let (tube, st) = split::tube(&hover, &cfg, &big);
+    let reframed = SplitConfig {
+        max_pieces: 64,
+        initial_pieces: 16,
+        ..SplitConfig::default()
+    };
+    let (tube, st) = split::tube(&hover, &cfg, &reframed);
     eprintln!("split 0.8 guard hover: {:?}, {st:?}", tube.status);
     assert_eq!(tube.status, Status::Verified);
     assert_eq!(st.images, 4, "{st:?}");

@@ -65,6 +65,7 @@
 #![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod affine;
+pub mod frame;
 pub mod lohner;
 pub mod poly;
 
@@ -72,7 +73,7 @@ use crate::flight::TubeStep;
 use crate::interval::Iv;
 use crate::model::{self, Leg, Params, RefPoint};
 use crate::reach::{self, reference_over, FlightProblem, StepFail, Tube};
-use crate::scalar::Dual;
+use crate::scalar::{Dual, Scalar};
 use affine::{AGen, AffM};
 use lohner::{ERR, MR, TINY};
 pub use poly::Tm;
@@ -460,6 +461,15 @@ impl TmState {
             hull: [0.0; 9],
         }
     }
+    /// A set with unbounded models: a flight from it diverges at once
+    /// (what a set that cannot be bounded must do: fail closed).
+    pub fn unbounded() -> TmState {
+        TmState {
+            poly: core::array::from_fn(|_| Tm::entire()),
+            gens: Vec::new(),
+            hull: [0.0; 9],
+        }
+    }
     /// A box enclosing the set: `range(P) + box(Z)`.
     pub fn deviation_box(&self) -> [Iv; 9] {
         deviation_box(&self.poly, &self.hull)
@@ -602,4 +612,31 @@ pub(crate) fn run_span(
         let out = reach::drive_span(prob, cfg.step, 8, span, &mut eng);
         (out, eng.st)
     })
+}
+
+impl TmState {
+    /// The set `{c + B (m + r ⊙ ξ) : ξ ∈ [-1,1]^9} + [-res, res]`, exactly
+    /// (the products' rounding goes into the models' remainders).
+    pub fn from_affine(
+        c: &[f64; 9],
+        b: &lohner::M9,
+        m: &[f64; 9],
+        r: &[f64; 9],
+        res: &[f64; 9],
+    ) -> TmState {
+        let poly = core::array::from_fn(|k| {
+            let mut t = Tm::constant(c[k]);
+            for j in 0..9 {
+                if b[(k, j)] != 0.0 {
+                    t = t + Tm::xi(j, m[j], r[j]).scale(b[(k, j)]);
+                }
+            }
+            t.add_iv(Iv::sym(res[k]))
+        });
+        TmState {
+            poly,
+            gens: Vec::new(),
+            hull: [0.0; 9],
+        }
+    }
 }
