@@ -75,8 +75,8 @@ enum Cmd {
         /// Let the Taylor-model engine cut the initial box of a flight it
         /// cannot verify into up to this many pieces (1: never). Needed for
         /// guards above 60% of MODEL.md's, and slow: MODEL.md's own guard
-        /// takes of the order of a hundred pieces per flight. Recorded in the
-        /// table's provenance.
+        /// takes 64 pieces per flight and more (about 2 minutes for the 4×4
+        /// table on 2 cores). Recorded in the table's provenance.
         #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=100_000))]
         max_pieces: u32,
     },
@@ -162,6 +162,9 @@ enum Cmd {
         /// Reach engine (as for `build`).
         #[arg(long, value_enum, default_value_t = Engine::Auto)]
         engine: Engine,
+        /// Subdivide flights the engine cannot verify (as for `build`).
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=100_000))]
+        max_pieces: u32,
         #[arg(long)]
         json: bool,
     },
@@ -509,19 +512,16 @@ fn run(cli: Cli) -> Result<(), Fail> {
             samples,
             subset,
             engine,
+            max_pieces,
             json,
         } => {
             let s = load_spec(&spec)?;
-            let r = bench_reach::run(
-                &s,
-                &CompileConfig {
-                    engine,
-                    ..CompileConfig::default()
-                },
-                runs,
-                (samples > 0).then_some(samples),
-                subset,
-            );
+            let mut cfg = CompileConfig {
+                engine,
+                ..CompileConfig::default()
+            };
+            cfg.split.max_pieces = max_pieces.max(1) as usize;
+            let r = bench_reach::run(&s, &cfg, runs, (samples > 0).then_some(samples), subset);
             if json {
                 say!("{}", serde_json::to_string(&r).unwrap());
             } else {
