@@ -352,10 +352,9 @@ fn split_tubes_contain_sampled_flights() {
 
 /// MODEL.md's own guard, the whole 4×4 table, subdivided: every flight
 /// verified, and sampled flights of five displacements inside their tubes.
-/// Takes about 10 minutes on two cores, so it is not part of the default
-/// suite: `cargo test --release -p shieldc --test tm_soundness -- --ignored`.
+/// About 2 minutes on two cores since the reframing (`tm::frame`; it took
+/// 10 before and was left out of the default suite then).
 #[test]
-#[ignore = "about 10 minutes on two cores"]
 fn thesis_guard_all_flights_verified_with_subdivision() {
     use shieldc::compile::{compile_flights, CompileConfig};
     let spec = spec();
