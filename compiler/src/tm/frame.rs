@@ -6,11 +6,13 @@
 //! strongly correlated (the loop has turned the initial box into a thin,
 //! sheared parallelotope), and the box around it holds states far off that
 //! shape whose flights diverge. Here the set is restarted as a
-//! parallelotope `c + B η`, `η` in a box, with `B` the columns of the
-//! flow's secant image of the guard box (`secant_frame`): for a linear
-//! flow that parallelotope *is* the image of the box, so only the
-//! nonlinearity and the pieces' error zonotopes make `η`'s box larger than
-//! `[-1, 1]^9`.
+//! parallelotope `c + B η`, `η` in a box, with `B` Lohner's QR basis of the
+//! flow's secant image of the guard box (`secant_frame`, `orthogonalised`).
+//! The secant image itself would be the exact parallelotope for a linear
+//! flow, but its columns are nearly parallel (attitude and yaw contract
+//! fast), so its inverse amplifies the pieces' error zonotopes by 10²–10⁶;
+//! the QR basis is as well conditioned as the guard's scaling and still
+//! follows the set's shear (docs/SOUNDNESS.md, "Reframing").
 //!
 //! Soundness (for any matrix `B` and any double matrix `C`, neither needs to
 //! be exact): for every state `x` of a piece's set (or of its mirror image),
