@@ -412,7 +412,7 @@ fn tube_of_part(
         let basis = (Some(k) == reframe_k)
             .then(|| tm::frame::secant_frame(prob, t))
             .flatten();
-        let (frame, eta) = restart_of(&live, &own.images(), merged_box, basis.as_ref());
+        let (frame, eta, start) = restart_of(&live, &own.images(), merged_box, basis.as_ref());
         if trace {
             if let Some(f) = &frame {
                 let w: Vec<String> = (0..9)
@@ -424,7 +424,7 @@ fn tube_of_part(
         if frame.is_some() {
             stats.reframed_at = Some(t);
         }
-        let merged = tm::run_span(prob, tm_cfg, start_state(&frame, &eta), &span).0;
+        let merged = tm::run_span(prob, tm_cfg, start.clone(), &span).0;
         let mut at_once = true;
         if let Driven::Done(tail) = merged {
             at_once = tail.t_end <= reach::grid_time(big_t, step, k + 1);
@@ -457,7 +457,7 @@ fn tube_of_part(
             // fails. (Its pieces are closed under the mirrors together.)
             let (steps, max_hw0) = union_of(&live);
             live = vec![Piece {
-                st: start_state(&Some(f.clone()), &eta),
+                st: start,
                 b: eta,
                 frame: Some(f.clone()),
                 k0: k,
@@ -570,17 +570,20 @@ fn start_state(frame: &Option<Arc<Frame>>, b: &InitBox) -> TmState {
 /// The set restarting `pieces` (and their images under `images`, the
 /// identity first) at their common time: a box of `η` in the frame
 /// `basis` (`tm::frame`) if one is given and the bounds are finite,
-/// otherwise `hull`, the box hull of them all.
+/// otherwise `hull`, the box hull of them all; and the set it stands for.
 fn restart_of(
     pieces: &[Piece],
     images: &[[f64; 9]],
     hull: InitBox,
     basis: Option<&(M9, M9)>,
-) -> (Option<Arc<Frame>>, InitBox) {
+) -> (Option<Arc<Frame>>, InitBox, TmState) {
     let sets: Vec<&TmState> = pieces.iter().map(|p| &p.st).collect();
     match basis.and_then(|(b, c)| tm::frame::restart(&sets, images, &hull, (b, c))) {
-        Some((f, eta)) => (Some(Arc::new(f)), eta),
-        None => (None, hull),
+        Some((f, eta, st)) => (Some(Arc::new(f)), eta, st),
+        None => {
+            let st = TmState::from_box(&hull);
+            (None, hull, st)
+        }
     }
 }
 

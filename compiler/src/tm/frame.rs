@@ -133,13 +133,14 @@ fn poly_image(poly: &[Tm; 9], c_vec: &[f64; 9], c: &M9, signs: &[f64; 9]) -> [Iv
 /// The restart of the union of `sets` and of their images under the sign
 /// vectors `images` (the identity among them), in the frame `(b, c)` from
 /// [`secant_frame`]; `hull` is a box containing all of them (it bounds
-/// `|x − c|`). `None` if some bound is not finite.
+/// `|x − c|`): the frame, the box of `η` and the set it stands for.
+/// `None` if some bound is not finite.
 pub fn restart(
     sets: &[&TmState],
     images: &[[f64; 9]],
     hull: &InitBox,
     (b, c): (&M9, &M9),
-) -> Option<(Frame, InitBox)> {
+) -> Option<(Frame, InitBox, TmState)> {
     let centre: [f64; 9] = core::array::from_fn(|i| 0.5 * hull.lo[i] + 0.5 * hull.hi[i]);
     let mut lo = [f64::INFINITY; 9];
     let mut hi = [f64::NEG_INFINITY; 9];
@@ -176,7 +177,8 @@ pub fn restart(
         res,
     };
     let eta = InitBox { lo, hi };
-    frame.state(&eta).is_some().then_some((frame, eta))
+    let st = frame.state(&eta)?;
+    Some((frame, eta, st))
 }
 
 /// A frame `x = c + B η ± res` in which a set restarted at a merge time is
@@ -205,8 +207,22 @@ impl Frame {
         if !r.iter().chain(&m).all(|x| x.is_finite()) {
             return None;
         }
-        let st = TmState::from_affine(&self.c, &self.b, &m, &r, &self.res);
-        st.poly.iter().all(|t| t.is_finite()).then_some(st)
+        // Products and sums in Taylor-model arithmetic: their rounding goes
+        // into the models' remainders.
+        let poly: [Tm; 9] = core::array::from_fn(|k| {
+            let mut t = Tm::constant(self.c[k]);
+            for j in 0..9 {
+                if self.b[(k, j)] != 0.0 {
+                    t = t + Tm::xi(j, m[j], r[j]).scale(self.b[(k, j)]);
+                }
+            }
+            t.add_iv(Iv::sym(self.res[k]))
+        });
+        poly.iter().all(|t| t.is_finite()).then(|| TmState {
+            poly,
+            gens: Vec::new(),
+            hull: [0.0; 9],
+        })
     }
 }
 
@@ -339,7 +355,7 @@ mod tests {
             }
         }
         let refs: Vec<&TmState> = sets.iter().collect();
-        let (f, eta) = restart(&refs, &images, &hull, (&b, &c)).unwrap();
+        let (f, eta, _) = restart(&refs, &images, &hull, (&b, &c)).unwrap();
         let pts = points(&sets, &images, &c, &mut rng);
         assert_eq!(outside(&pts, &f, &eta, &c), 0);
         // The bound is tight enough to matter: shrunk by 2%, it misses some.
@@ -349,7 +365,7 @@ mod tests {
         };
         assert!(outside(&pts, &f, &shrunk, &c) > 0);
         // Without the images, the mirrored points are not all covered.
-        let (f1, eta1) = restart(&refs, &images[..1], &hull, (&b, &c)).unwrap();
+        let (f1, eta1, _) = restart(&refs, &images[..1], &hull, (&b, &c)).unwrap();
         assert!(outside(&pts, &f1, &eta1, &c) > 0);
         // The frame's set encloses its box: every η of the box, mapped by
         // `B`, lies in the models (evaluated with their remainders).

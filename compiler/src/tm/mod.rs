@@ -73,7 +73,7 @@ use crate::flight::TubeStep;
 use crate::interval::Iv;
 use crate::model::{self, Leg, Params, RefPoint};
 use crate::reach::{self, reference_over, FlightProblem, StepFail, Tube};
-use crate::scalar::{Dual, Scalar};
+use crate::scalar::Dual;
 use affine::{AGen, AffM};
 use lohner::{ERR, MR, TINY};
 pub use poly::Tm;
@@ -612,31 +612,4 @@ pub(crate) fn run_span(
         let out = reach::drive_span(prob, cfg.step, 8, span, &mut eng);
         (out, eng.st)
     })
-}
-
-impl TmState {
-    /// The set `{c + B (m + r ⊙ ξ) : ξ ∈ [-1,1]^9} + [-res, res]`, exactly
-    /// (the products' rounding goes into the models' remainders).
-    pub fn from_affine(
-        c: &[f64; 9],
-        b: &lohner::M9,
-        m: &[f64; 9],
-        r: &[f64; 9],
-        res: &[f64; 9],
-    ) -> TmState {
-        let poly = core::array::from_fn(|k| {
-            let mut t = Tm::constant(c[k]);
-            for j in 0..9 {
-                if b[(k, j)] != 0.0 {
-                    t = t + Tm::xi(j, m[j], r[j]).scale(b[(k, j)]);
-                }
-            }
-            t.add_iv(Iv::sym(res[k]))
-        });
-        TmState {
-            poly,
-            gens: Vec::new(),
-            hull: [0.0; 9],
-        }
-    }
 }
