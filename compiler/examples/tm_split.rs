@@ -2,8 +2,9 @@
 //! verdict, pieces, tubes computed, time.
 //! Usage: tm_split SPEC.toml dr dc [max_pieces] [fraction]
 //! Env: MERGE=t1,t2,.. (merge times), GROUP_MERGE=never|always|at-once,
-//! STEP=h (Taylor-model step), INITIAL=n (initial pieces of the whole box),
-//! REFRAME=t|none (reframing time).
+//! STEP=h (Taylor-model step of the subdivision), INITIAL=n (initial pieces of the whole box),
+//! REFRAME=t|none (reframing time), HANDOFF=first,every|none (handoffs to `reach`).
+//! Prints a digest of the tube's steps (bit-identical runs print the same).
 fn main() {
     let a: Vec<String> = std::env::args().collect();
     let spec = shieldc::spec::load_spec(std::path::Path::new(&a[1])).expect("spec");
@@ -35,13 +36,17 @@ fn main() {
     if let Ok(v) = std::env::var("REFRAME") {
         cfg.reframe_at = v.parse().ok();
     }
-    let mut tm_cfg = shieldc::tm::TmConfig::default();
-    if let Ok(v) = std::env::var("STEP") {
-        tm_cfg.step = v.parse().unwrap();
+    if let Ok(v) = std::env::var("HANDOFF") {
+        let m: Vec<f64> = v.split(',').filter_map(|x| x.parse().ok()).collect();
+        cfg.handoff = (m.len() == 2).then(|| (m[0], m[1]));
     }
+    if let Ok(v) = std::env::var("STEP") {
+        cfg.step = v.parse().unwrap();
+    }
+    let tm_cfg = shieldc::tm::TmConfig::default();
     let (tube, st) = shieldc::split::tube(&prob, &tm_cfg, &cfg);
     println!(
-        "{:?} t*={:.3} steps={} max_hw_xy={:.3} pieces={}x{} runs={} groups_merged={} merged_at={:?} reframed_at={:?} time={:.1}s",
+        "{:?} t*={:.3} steps={} max_hw_xy={:.3} pieces={}x{} runs={} groups_merged={} merged_at={:?} reframed_at={:?} handoffs={} at {:?} time={:.1}s",
         tube.status,
         tube.t_end,
         tube.steps.len(),
@@ -52,6 +57,15 @@ fn main() {
         st.groups_merged,
         st.merged_at,
         st.reframed_at,
+        st.handoffs,
+        st.handed_off_at,
         t0.elapsed().as_secs_f64()
     );
+    let mut h = blake3::Hasher::new();
+    for s in &tube.steps {
+        for v in [s.t0, s.t1].iter().chain(s.lo.iter()).chain(s.hi.iter()) {
+            h.update(&v.to_le_bytes());
+        }
+    }
+    eprintln!("digest={}", &h.finalize().to_hex()[..16]);
 }

@@ -605,6 +605,27 @@ pub(crate) fn grid_time(big_t: f64, step: f64, k: u64) -> f64 {
     }
 }
 
+/// The first grid point `k ≥ 1` of [`grid_time`] at or after `t` (`None`
+/// for a `t` that is not finite).
+pub(crate) fn grid_k_at_or_after(big_t: f64, step: f64, t: f64) -> Option<u64> {
+    if !t.is_finite() {
+        return None;
+    }
+    let n_before = (big_t / step).ceil().max(1.0) as u64;
+    let mut k = if t <= big_t {
+        (t / big_t * n_before as f64).floor().max(1.0) as u64
+    } else {
+        n_before + ((t - big_t) / step).floor() as u64
+    };
+    while grid_time(big_t, step, k) < t {
+        k += 1;
+    }
+    while k > 1 && grid_time(big_t, step, k - 1) >= t {
+        k -= 1;
+    }
+    Some(k)
+}
+
 /// [`drive`] over a [`Span`].
 pub(crate) fn drive_span(
     prob: &FlightProblem,
@@ -707,6 +728,47 @@ impl Integrator for Lohner<'_> {
     }
 }
 
+/// The first-order engine over `span`, from the deviation box `±half` at
+/// the span's start: every flight from that box, at that time, stays in
+/// the tube (the engine is the same from any start time; only the box
+/// and the grid point differ from [`tube`]). `cfg.step` must be the grid
+/// step of the caller's span.
+pub(crate) fn run_span_from_box(
+    prob: &FlightProblem,
+    cfg: &ReachConfig,
+    half: &[f64; 9],
+    span: &Span,
+) -> Driven {
+    if !half.iter().all(|h| h.is_finite() && *h >= 0.0) {
+        return Driven::Done(Tube {
+            status: Status::Unverified(Unverified::Diverged),
+            t_end: span.start_t,
+            steps: Vec::new(),
+            max_half_width_xy: f64::INFINITY,
+        });
+    }
+    let gens: Vec<[f64; 9]> = (0..9)
+        .map(|i| {
+            let mut g = [0.0; 9];
+            g[i] = half[i];
+            g
+        })
+        .collect();
+    let hull = zono_hull(&gens);
+    drive_span(
+        prob,
+        cfg.step,
+        12,
+        span,
+        &mut Lohner {
+            prob,
+            cfg,
+            gens,
+            hull,
+        },
+    )
+}
+
 /// Computes the sound tube of one flight.
 pub fn tube(prob: &FlightProblem, cfg: &ReachConfig) -> Tube {
     let gens: Vec<[f64; 9]> = (0..9)
@@ -729,4 +791,75 @@ pub fn tube(prob: &FlightProblem, cfg: &ReachConfig) -> Tube {
             hull,
         },
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn grid_k_at_or_after_is_the_first_grid_point_not_before() {
+        for (big_t, step) in [
+            (5.482f64, 0.015f64),
+            (7.734, 0.01),
+            (2.0, 0.015),
+            (0.3, 0.02),
+        ] {
+            for i in 0..700 {
+                let t = i as f64 * 0.0137;
+                let k = grid_k_at_or_after(big_t, step, t).unwrap();
+                assert!(
+                    k >= 1 && grid_time(big_t, step, k) >= t,
+                    "{big_t} {step} {t}"
+                );
+                if k > 1 {
+                    assert!(
+                        grid_time(big_t, step, k - 1) < t,
+                        "{big_t} {step} {t}: not the first"
+                    );
+                }
+            }
+        }
+        assert_eq!(grid_k_at_or_after(5.0, 0.01, f64::NAN), None);
+        assert_eq!(grid_k_at_or_after(5.0, 0.01, f64::INFINITY), None);
+    }
+
+    #[test]
+    fn a_start_box_that_is_not_finite_fails_closed() {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/grid4x4.toml");
+        let spec = crate::spec::load_spec(&path).unwrap();
+        let prob = crate::compile::flight_problem(&spec, [1, 1]);
+        let cfg = ReachConfig::default();
+        let span = Span {
+            start_k: 100,
+            start_t: grid_time(prob.leg.duration, cfg.step, 100),
+            pause_k: None,
+            min_end: 0.0,
+        };
+        for bad in [f64::NAN, f64::INFINITY, -1.0] {
+            let mut half = prob.guard;
+            half[4] = bad;
+            let Driven::Done(t) = run_span_from_box(&prob, &cfg, &half, &span) else {
+                panic!("paused without a pause point")
+            };
+            assert_eq!(t.status, Status::Unverified(Unverified::Diverged));
+        }
+        // A finite box at the same point runs, and half the guard (the
+        // 5% guard of this spec) verifies from there. (The whole guard
+        // diverges at 9.1 s from 2 s into this flight: mid-acceleration is
+        // harder for the first-order engine than the start.)
+        let half = prob.guard.map(|g| 0.5 * g);
+        let Driven::Done(t) = run_span_from_box(&prob, &cfg, &half, &span) else {
+            panic!("paused without a pause point")
+        };
+        assert_eq!(
+            t.status,
+            Status::Verified,
+            "{} steps, to {}",
+            t.steps.len(),
+            t.t_end
+        );
+        assert!(t.steps[0].t0 == span.start_t);
+    }
 }

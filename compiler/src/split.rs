@@ -54,6 +54,16 @@ use std::sync::Arc;
 /// nonlinear (docs/SOUNDNESS.md); yaw last.
 const PRIORITY: [usize; 9] = [3, 4, 0, 1, 7, 6, 5, 2, 8];
 
+/// Weights of the guard in [`cut_axis`] for pieces in deviation
+/// coordinates: positions count as twice as wide, so the 64 initial pieces
+/// of the whole box halve x and y twice and vx, vy once, and leave the
+/// attitudes whole. Measured on the 16 flights a 4×4 build computes at
+/// MODEL.md's guard (`tm_split`, two at a time): 263.5 s → 250.9 s in all,
+/// largest x/y half-width 1.360 → 1.273 m; on (0, 1) the framed set then
+/// verifies at once (it was cut into 4), 14.2 s → 8.9 s. Cutting the
+/// attitudes twice instead, the framed set diverges at once.
+const CUT_SCALE: [f64; 9] = [0.5, 0.5, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0];
+
 /// The component to bisect: the largest width relative to the guard, ties
 /// broken by [`PRIORITY`].
 fn cut_axis(b: &InitBox, guard: &[f64; 9]) -> usize {
@@ -97,6 +107,10 @@ pub struct SplitStats {
     /// Time at which the pieces were restarted as one set in a frame, if
     /// they were (`SplitConfig::reframe_at`).
     pub reframed_at: Option<f64>,
+    /// Sets whose flight the first-order engine finished
+    /// (`SplitConfig::handoff_at`), and the latest time of such a handoff.
+    pub handoffs: usize,
+    pub handed_off_at: Option<f64>,
 }
 
 /// Tuning of the subdivision; soundness does not depend on it.
@@ -121,6 +135,21 @@ pub struct SplitConfig {
     /// of the linearised flow (`tm::frame`), which is then cut where it
     /// fails. `None`: never.
     pub reframe_at: Option<f64>,
+    /// Taylor-model step (s) of subdivided flights, in place of
+    /// `TmConfig::step`. Small pieces and the framed set take longer steps
+    /// than a whole box: over the 16 flights of a 4×4 build at MODEL.md's
+    /// guard, 0.015 s took 202.7 s against 250.9 s at 0.01 s (and 211.9 s
+    /// at 0.02 s, 213.2 s at 0.0125 s), every flight at least as tight.
+    pub step: f64,
+    /// `(first, every)`: from time `first` (s) on, every `every` seconds, a
+    /// set that runs to the flight's end is offered to the first-order
+    /// engine (`reach`, from the symmetric hull of its box): once the loop
+    /// has contracted it to a few percent of the guard, that engine proves
+    /// the rest in milliseconds where Taylor models take seconds. Kept only
+    /// if it verifies the flight; otherwise the Taylor model goes on (a
+    /// failed offer costs 2–11 ms, against ~5 ms per Taylor-model step).
+    /// `None`: never.
+    pub handoff: Option<(f64, f64)>,
 }
 
 /// When, at a merge time where the whole set cannot be merged, subtrees of
@@ -146,6 +175,8 @@ impl Default for SplitConfig {
             group_merge: GroupMerge::Always,
             initial_pieces: 64,
             reframe_at: Some(0.5),
+            step: 0.015,
+            handoff: Some((2.0, 0.5)),
         }
     }
 }
@@ -202,7 +233,7 @@ impl Piece {
         let scale = if self.frame.is_some() {
             [1.0; 9]
         } else {
-            *guard
+            core::array::from_fn(|i| guard[i] * CUT_SCALE[i])
         };
         let (l, r) = halves(&self.b, cut_axis(&self.b, &scale));
         [(l, false), (r, true)].map(|(b, upper)| {
@@ -229,6 +260,31 @@ impl Piece {
 /// Fails closed: if some piece cannot be verified within the budget, the
 /// flight is unverified.
 pub fn tube(prob: &FlightProblem, tm_cfg: &TmConfig, cfg: &SplitConfig) -> (Tube, SplitStats) {
+    if !(cfg.step.is_finite() && cfg.step > 0.0) {
+        // Fail closed on a step the grid cannot use.
+        let tube = Tube {
+            status: Status::Unverified(Unverified::Diverged),
+            t_end: 0.0,
+            steps: Vec::new(),
+            max_half_width_xy: f64::INFINITY,
+        };
+        return (tube, SplitStats::default());
+    }
+    let tm_cfg = TmConfig {
+        step: cfg.step,
+        ..*tm_cfg
+    };
+    // Pieces hold their Taylor-model sets inline (~64 KB each), and the
+    // restarts do Taylor-model arithmetic here: not on a caller's stack (a
+    // rayon worker's 2 MiB overflowed once the frames grew a little).
+    tm::on_big_stack(|| tube_on_this_stack(prob, &tm_cfg, cfg))
+}
+
+fn tube_on_this_stack(
+    prob: &FlightProblem,
+    tm_cfg: &TmConfig,
+    cfg: &SplitConfig,
+) -> (Tube, SplitStats) {
     // Only the part of the box that the flight's own mirrors do not map
     // from elsewhere (`symmetry`, "A flight's own mirrors"): the tube is
     // closed under them at the end (`close`).
@@ -323,7 +379,13 @@ fn tube_of_part(
                 min_end: 0.0,
             };
             stats.runs += 1;
-            let (out, st) = tm::run_span(prob, tm_cfg, pc.st.clone(), &span);
+            let (out, st) = match target {
+                Some(_) => tm::run_span(prob, tm_cfg, pc.st.clone(), &span),
+                None => {
+                    let t = run_to_end(prob, tm_cfg, cfg, pc.st.clone(), span, &mut stats);
+                    (Driven::Done(t), TmState::unbounded())
+                }
+            };
             if trace {
                 let w: Vec<String> = (0..9)
                     .map(|i| format!("{:.2}", (pc.b.hi[i] - pc.b.lo[i]) / (2.0 * prob.guard[i])))
@@ -424,33 +486,30 @@ fn tube_of_part(
         if frame.is_some() {
             stats.reframed_at = Some(t);
         }
-        let merged = tm::run_span(prob, tm_cfg, start.clone(), &span).0;
-        let mut at_once = true;
-        if let Driven::Done(tail) = merged {
-            at_once = tail.t_end <= reach::grid_time(big_t, step, k + 1);
-            if trace {
-                eprintln!(
-                    "merge of {} pieces at {t:.2}: {:?} at {:.2}",
-                    live.len(),
-                    tail.status,
-                    tail.t_end
-                );
-            }
-            if tail.status == Status::Verified {
-                let (mut steps, max_hw) = union_of(&live);
-                steps.extend(tail.steps);
-                stats.merged_at = Some(t);
-                let max_hw = max_hw.max(tail.max_half_width_xy);
-                return (
-                    Tube {
-                        status: Status::Verified,
-                        t_end: tail.t_end,
-                        steps,
-                        max_half_width_xy: max_hw,
-                    },
-                    stats,
-                );
-            }
+        let tail = run_to_end(prob, tm_cfg, cfg, start.clone(), span, &mut stats);
+        let at_once = tail.t_end <= reach::grid_time(big_t, step, k + 1);
+        if trace {
+            eprintln!(
+                "merge of {} pieces at {t:.2}: {:?} at {:.2}",
+                live.len(),
+                tail.status,
+                tail.t_end
+            );
+        }
+        if tail.status == Status::Verified {
+            let (mut steps, max_hw) = union_of(&live);
+            steps.extend(tail.steps);
+            stats.merged_at = Some(t);
+            let max_hw = max_hw.max(tail.max_half_width_xy);
+            return (
+                Tube {
+                    status: Status::Verified,
+                    t_end: tail.t_end,
+                    steps,
+                    max_half_width_xy: max_hw,
+                },
+                stats,
+            );
         }
         if let Some(f) = &frame {
             // The framed whole replaces the pieces, to be cut where it
@@ -528,10 +587,8 @@ fn tube_of_part(
                     pause_k: None,
                     min_end: t_star,
                 };
-                let out = tm::run_span(prob, tm_cfg, start_state(&pc.frame, &pc.b), &span).0;
-                let Driven::Done(again) = out else {
-                    unreachable!("a span without a pause point paused")
-                };
+                let st = start_state(&pc.frame, &pc.b);
+                let again = run_to_end(prob, tm_cfg, cfg, st, span, &mut stats);
                 if again.status != Status::Verified {
                     return (fail(again.status, again.t_end, again.steps), stats);
                 }
@@ -554,6 +611,106 @@ fn tube_of_part(
         ),
         stats,
     )
+}
+
+/// Runs the set `st` over `span`, which has no pause point, to the
+/// flight's end; at each time of `cfg.handoff` on the way, tries to finish
+/// the flight with the first-order engine from the set's box instead
+/// (sound either way: that box holds every state of the set, and each
+/// engine's tube holds every flight from its start set).
+fn run_to_end(
+    prob: &FlightProblem,
+    tm_cfg: &TmConfig,
+    cfg: &SplitConfig,
+    st: TmState,
+    span: Span,
+    stats: &mut SplitStats,
+) -> Tube {
+    let big_t = prob.leg.duration;
+    let step = tm_cfg.step;
+    let t_limit = big_t + prob.settle_max;
+    let mut handoffs: Vec<u64> = Vec::new();
+    if let Some((first, every)) = cfg.handoff {
+        if first.is_finite() && every.is_finite() && every > 0.0 {
+            let mut h = first.max(0.0);
+            while h < t_limit {
+                if let Some(k) = reach::grid_k_at_or_after(big_t, step, h) {
+                    if k > span.start_k && reach::grid_time(big_t, step, k) < t_limit {
+                        handoffs.push(k);
+                    }
+                }
+                h += every;
+            }
+        }
+    }
+    handoffs.dedup();
+    let reach_cfg = reach::ReachConfig {
+        step,
+        ..reach::ReachConfig::default()
+    };
+    let (mut st, mut span) = (st, span);
+    let mut steps: Vec<TubeStep> = Vec::new();
+    let mut max_hw = 0.0f64;
+    let done = |t: Tube, mut steps: Vec<TubeStep>, max_hw: f64| {
+        steps.extend(t.steps);
+        Tube {
+            steps,
+            max_half_width_xy: max_hw.max(t.max_half_width_xy),
+            ..t
+        }
+    };
+    for k in handoffs {
+        let until = Span {
+            pause_k: Some(k),
+            ..span
+        };
+        let (out, at_k) = tm::run_span(prob, tm_cfg, st, &until);
+        let (k, t, more, hw) = match out {
+            Driven::Paused {
+                k,
+                t,
+                steps,
+                max_hw,
+            } => (k, t, steps, max_hw),
+            Driven::Done(t) => return done(t, steps, max_hw),
+        };
+        steps.extend(more);
+        max_hw = max_hw.max(hw);
+        st = at_k;
+        span = Span {
+            start_k: k,
+            start_t: t,
+            ..span
+        };
+        let half = st.deviation_box().map(|x| x.mag());
+        let clock = std::time::Instant::now();
+        let handed = reach::run_span_from_box(prob, &reach_cfg, &half, &span);
+        if std::env::var_os("SPLIT_TRACE").is_some() {
+            let w: Vec<String> = (0..9)
+                .map(|i| format!("{:.3}", half[i] / prob.guard[i]))
+                .collect();
+            let what = match &handed {
+                Driven::Done(tl) => format!("{:?} at {:.2}", tl.status, tl.t_end),
+                Driven::Paused { .. } => "paused".into(),
+            };
+            eprintln!(
+                "handoff at {t:.2} from [{}] (guard units): {what}, {:.1} ms",
+                w.join(","),
+                clock.elapsed().as_secs_f64() * 1e3
+            );
+        }
+        if let Driven::Done(tail) = handed {
+            if tail.status == Status::Verified {
+                stats.handoffs += 1;
+                stats.handed_off_at = Some(stats.handed_off_at.map_or(t, |h: f64| h.max(t)));
+                return done(tail, steps, max_hw);
+            }
+        }
+    }
+    let Driven::Done(t) = tm::run_span(prob, tm_cfg, st, &span).0 else {
+        unreachable!("a span without a pause point paused")
+    };
+    done(t, steps, max_hw)
 }
 
 /// The set of the box `b`, in deviation coordinates or in `frame`. (A
@@ -792,5 +949,41 @@ mod tests {
             assert_eq!(b.hi[i] - b.lo[i], g[i], "component {i} cut once");
         }
         assert_eq!(b.hi[2] - b.lo[2], 2.0 * g[2], "z not cut yet");
+    }
+
+    #[test]
+    fn initial_pieces_quarter_the_positions() {
+        // `CUT_SCALE`: the 64 initial pieces of the whole box (as `tube`
+        // cuts them) halve x and y twice, vx and vy once, nothing else.
+        let g = [1.0, 1.0, 0.5, 0.5, 0.5, 0.5, 0.1, 0.1, 0.1];
+        let whole = InitBox {
+            lo: g.map(|x| -x),
+            hi: g,
+        };
+        let mut live = vec![Piece::root(whole, &g)];
+        for _ in 0..6 {
+            live = live.iter().flat_map(|p| p.halves(&g)).collect();
+        }
+        assert_eq!(live.len(), 64);
+        for p in &live {
+            let w: Vec<f64> = (0..9).map(|i| (p.b.hi[i] - p.b.lo[i]) / g[i]).collect();
+            assert_eq!(w, [0.5, 0.5, 2.0, 1.0, 1.0, 2.0, 2.0, 2.0, 2.0]);
+        }
+    }
+
+    #[test]
+    fn an_unusable_step_fails_closed() {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/grid4x4.toml");
+        let spec = crate::spec::load_spec(&path).unwrap();
+        let prob = crate::compile::flight_problem(&spec, [0, 1]);
+        for step in [0.0, -0.01, f64::NAN, f64::INFINITY] {
+            let cfg = SplitConfig {
+                step,
+                ..SplitConfig::default()
+            };
+            let (t, _) = tube(&prob, &TmConfig::default(), &cfg);
+            assert_eq!(t.status, Status::Unverified(Unverified::Diverged));
+        }
     }
 }

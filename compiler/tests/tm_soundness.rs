@@ -269,10 +269,12 @@ fn split_tubes_contain_sampled_flights() {
         ..SplitConfig::default()
     };
     assert_ne!(split::tube(&prob, &cfg, &small).0.status, Status::Verified);
+    // (Taylor models to the end: no handoff to the first-order engine.)
     let big = SplitConfig {
         max_pieces: 64,
         initial_pieces: 1,
         reframe_at: None,
+        handoff: None,
         ..SplitConfig::default()
     };
     let (tube, st) = split::tube(&prob, &cfg, &big);
@@ -294,6 +296,8 @@ fn split_tubes_contain_sampled_flights() {
         group_merge: GroupMerge::Always,
         initial_pieces: 1,
         reframe_at: None,
+        step: 0.015,
+        handoff: None,
     };
     let (tube, st) = split::tube(&prob, &cfg, &groups);
     eprintln!("split 0.8 guard, group merges: {:?}, {st:?}", tube.status);
@@ -321,6 +325,9 @@ fn split_tubes_contain_sampled_flights() {
         assert_eq!(tube.status, Status::Verified);
         if whole_at_once {
             assert!(st.merged_at.is_some_and(|t| t < 0.6), "{st:?}");
+            // The first-order engine finished the flight (`handoff`): the
+            // samples below check its part of the tube too.
+            assert!(st.handoffs == 1 && st.handed_off_at.is_some(), "{st:?}");
         } else {
             assert!(
                 st.reframed_at.is_some() && st.merged_at.is_some_and(|t| t > 0.6),

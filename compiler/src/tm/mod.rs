@@ -512,7 +512,7 @@ const STACK: usize = 256 << 20;
 /// any caller's thread can use the engine; a tube takes seconds, the spawn
 /// microseconds. (If no thread can be had it runs on the caller's.) A panic
 /// in `f` is passed on.
-fn on_big_stack<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+pub(crate) fn on_big_stack<R: Send>(f: impl FnOnce() -> R + Send) -> R {
     let mut f = Some(f);
     let spawned = std::thread::scope(|s| {
         let f = &mut f;
