@@ -28,7 +28,7 @@
 //!
 //! Reframing (`SplitConfig::reframe_at`, 0.5 s): box hulls cannot merge
 //! before ~2 s, because the box around the sheared set holds states far
-//! off it. So the box starts in `initial_pieces` pieces (64 of the whole
+//! off it. So the box starts in `initial_pieces` pieces (32 of the whole
 //! box: their error zonotopes must be small), which at 0.5 s are restarted
 //! as one set in the frame of the linearised flow (`tm::frame`, a box of
 //! frame coordinates `η`). If that set fails, it is cut in `η` and its
@@ -55,7 +55,7 @@ use std::sync::Arc;
 const PRIORITY: [usize; 9] = [3, 4, 0, 1, 7, 6, 5, 2, 8];
 
 /// Weights of the guard in [`cut_axis`] for pieces in deviation
-/// coordinates: positions count as twice as wide, so the 64 initial pieces
+/// coordinates: positions count as twice as wide, so 64 initial pieces
 /// of the whole box halve x and y twice and vx, vy once, and leave the
 /// attitudes whole. Measured on the 16 flights a 4×4 build computes at
 /// MODEL.md's guard (`tm_split`, two at a time): 263.5 s → 250.9 s in all,
@@ -129,7 +129,14 @@ pub struct SplitConfig {
     /// two, at most `max_pieces`): a reframing needs pieces whose error
     /// zonotopes are small, not pieces that just survive (measured on
     /// (0, 1): from 32 pieces of the half box the η box at 0.5 s is within
-    /// 10% of the sampled set's in x, from 6 it is 45% larger).
+    /// 10% of the sampled set's in x, from 6 it is 45% larger). 32 since
+    /// the cuts of [`CUT_SCALE`], the 0.015 s step and the handoff: over
+    /// the 16 flights of a 4×4 build at MODEL.md's guard (`tm_split`, two
+    /// at a time) 119.7 s against 174.0 s from 64, every flight verified,
+    /// the widest 1.405 m against 1.257 m; 11 of the 16 framed sets verify
+    /// at once (from 64: all but `(0, 1)`, `(1, 0)`), and the short flights
+    /// `(0, 1)`, `(1, 0)`, `(1, 1)` take about as long as from 64. From 16
+    /// it is slower and wider (the hover 10.4 s and 1.459 m).
     pub initial_pieces: usize,
     /// Time (s) at which the pieces are restarted as one set in the frame
     /// of the linearised flow (`tm::frame`), which is then cut where it
@@ -173,7 +180,7 @@ impl Default for SplitConfig {
             max_pieces: 1,
             merge_at: [2.0, 2.5, 3.0, 4.0],
             group_merge: GroupMerge::Always,
-            initial_pieces: 64,
+            initial_pieces: 32,
             reframe_at: Some(0.5),
             step: 0.015,
             handoff: Some((2.0, 0.5)),
