@@ -639,6 +639,8 @@ fn run_to_end(
     let mut handoffs: Vec<u64> = Vec::new();
     if let Some((first, every)) = cfg.handoff {
         if first.is_finite() && every.is_finite() && every > 0.0 {
+            // At most one offer per grid step, however dense the schedule.
+            let every = every.max(step);
             let mut h = first.max(0.0);
             while h < t_limit {
                 if let Some(k) = reach::grid_k_at_or_after(big_t, step, h) {
@@ -976,6 +978,29 @@ mod tests {
             let w: Vec<f64> = (0..9).map(|i| (p.b.hi[i] - p.b.lo[i]) / g[i]).collect();
             assert_eq!(w, [0.5, 0.5, 2.0, 1.0, 1.0, 2.0, 2.0, 2.0, 2.0]);
         }
+    }
+
+    #[test]
+    fn a_dense_handoff_schedule_offers_once_per_grid_step() {
+        // One Taylor-model tube of the 5% guard, handed off at the first
+        // offer (from 2 s); a schedule denser than the grid must not loop.
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/grid4x4.toml");
+        let spec = crate::spec::load_spec(&path).unwrap();
+        let prob = crate::compile::flight_problem(&spec, [0, 1]);
+        let cfg = SplitConfig {
+            max_pieces: 1,
+            initial_pieces: 1,
+            handoff: Some((2.0, 1e-300)),
+            ..SplitConfig::default()
+        };
+        let (t, st) = tube(&prob, &TmConfig::default(), &cfg);
+        assert_eq!(t.status, Status::Verified, "{st:?}");
+        assert_eq!(st.handoffs, 1, "{st:?}");
+        assert!(
+            st.handed_off_at.is_some_and(|h| (2.0..2.02).contains(&h)),
+            "{st:?}"
+        );
     }
 
     #[test]
