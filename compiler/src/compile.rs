@@ -104,6 +104,13 @@ pub fn displacements(rows: u32, cols: u32) -> Vec<[i32; 2]> {
     out
 }
 
+/// The flight to `d` of the shipped `scenarios/grid4x4.toml` (for tests).
+#[cfg(test)]
+pub(crate) fn default_spec_flight(d: [i32; 2]) -> FlightProblem {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/grid4x4.toml");
+    flight_problem(&crate::spec::load_spec(&path).unwrap(), d)
+}
+
 /// The flight problem for displacement `d = (dr, dc)`, in coordinates
 /// relative to the start cell's centre (x east = columns, y = rows).
 pub fn flight_problem(spec: &ShieldSpec, d: [i32; 2]) -> FlightProblem {

@@ -125,6 +125,19 @@ pub struct Tube {
     pub max_half_width_xy: f64,
 }
 
+impl Tube {
+    /// A tube that proves nothing (`status` is not `Verified`): what every
+    /// engine returns when it stops at `t_end`.
+    pub(crate) fn failed(status: Status, t_end: f64, steps: Vec<TubeStep>) -> Tube {
+        Tube {
+            status,
+            t_end,
+            steps,
+            max_half_width_xy: f64::INFINITY,
+        }
+    }
+}
+
 /// Midpoint–radius interval matrix.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct MR {
@@ -740,12 +753,8 @@ pub(crate) fn run_span_from_box(
     span: &Span,
 ) -> Driven {
     if !half.iter().all(|h| h.is_finite() && *h >= 0.0) {
-        return Driven::Done(Tube {
-            status: Status::Unverified(Unverified::Diverged),
-            t_end: span.start_t,
-            steps: Vec::new(),
-            max_half_width_xy: f64::INFINITY,
-        });
+        let status = Status::Unverified(Unverified::Diverged);
+        return Driven::Done(Tube::failed(status, span.start_t, Vec::new()));
     }
     let gens: Vec<[f64; 9]> = (0..9)
         .map(|i| {
@@ -771,26 +780,10 @@ pub(crate) fn run_span_from_box(
 
 /// Computes the sound tube of one flight.
 pub fn tube(prob: &FlightProblem, cfg: &ReachConfig) -> Tube {
-    let gens: Vec<[f64; 9]> = (0..9)
-        .map(|i| {
-            let mut g = [0.0; 9];
-            g[i] = prob.guard[i];
-            g
-        })
-        .collect();
-    let hull = zono_hull(&gens);
-    drive(
-        prob,
-        cfg.step,
-        12,
-        0.0,
-        &mut Lohner {
-            prob,
-            cfg,
-            gens,
-            hull,
-        },
-    )
+    match run_span_from_box(prob, cfg, &prob.guard, &Span::whole(0.0)) {
+        Driven::Done(t) => t,
+        Driven::Paused { .. } => unreachable!("tube: paused without a pause point"),
+    }
 }
 
 #[cfg(test)]
@@ -826,10 +819,7 @@ mod tests {
 
     #[test]
     fn a_start_box_that_is_not_finite_fails_closed() {
-        let path =
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/grid4x4.toml");
-        let spec = crate::spec::load_spec(&path).unwrap();
-        let prob = crate::compile::flight_problem(&spec, [1, 1]);
+        let prob = crate::compile::default_spec_flight([1, 1]);
         let cfg = ReachConfig::default();
         let span = Span {
             start_k: 100,

@@ -108,7 +108,7 @@ pub struct SplitStats {
     /// they were (`SplitConfig::reframe_at`).
     pub reframed_at: Option<f64>,
     /// Sets whose flight the first-order engine finished
-    /// (`SplitConfig::handoff_at`), and the latest time of such a handoff.
+    /// (`SplitConfig::handoff`), and the latest time of such a handoff.
     pub handoffs: usize,
     pub handed_off_at: Option<f64>,
 }
@@ -269,12 +269,7 @@ impl Piece {
 pub fn tube(prob: &FlightProblem, tm_cfg: &TmConfig, cfg: &SplitConfig) -> (Tube, SplitStats) {
     if !(cfg.step.is_finite() && cfg.step > 0.0) {
         // Fail closed on a step the grid cannot use.
-        let tube = Tube {
-            status: Status::Unverified(Unverified::Diverged),
-            t_end: 0.0,
-            steps: Vec::new(),
-            max_half_width_xy: f64::INFINITY,
-        };
+        let tube = Tube::failed(Status::Unverified(Unverified::Diverged), 0.0, Vec::new());
         return (tube, SplitStats::default());
     }
     let tm_cfg = TmConfig {
@@ -363,12 +358,6 @@ fn tube_of_part(
         }
     }
     let mut finished: Vec<(Piece, Tube)> = Vec::new();
-    let fail = |status, t_end, steps| Tube {
-        status,
-        t_end,
-        steps,
-        max_half_width_xy: f64::INFINITY,
-    };
     for (ti, &target) in targets.iter().enumerate() {
         let mut next: Vec<Piece> = Vec::new();
         // Depth-first, lower half first: deterministic.
@@ -441,7 +430,7 @@ fn tube_of_part(
                         stats.pieces = count - 1;
                         let mut steps = pc.steps;
                         steps.extend(t.steps);
-                        return (fail(t.status, t.t_end, steps), stats);
+                        return (Tube::failed(t.status, t.t_end, steps), stats);
                     }
                     // When a lower half fails, its upper half nearly
                     // always does too (29 of 32 times on flight (0, 1) at
@@ -597,7 +586,7 @@ fn tube_of_part(
                 let st = start_state(&pc.frame, &pc.b);
                 let again = run_to_end(prob, tm_cfg, cfg, st, span, &mut stats);
                 if again.status != Status::Verified {
-                    return (fail(again.status, again.t_end, again.steps), stats);
+                    return (Tube::failed(again.status, again.t_end, again.steps), stats);
                 }
                 let mut steps = t.steps[..pc.prefix].to_vec();
                 steps.extend(again.steps);
@@ -611,7 +600,7 @@ fn tube_of_part(
     }
     let t_end = finished.iter().map(|(_, t)| t.t_end).fold(0.0, f64::max);
     (
-        fail(
+        Tube::failed(
             Status::Unverified(Unverified::NotSettled),
             t_end,
             Vec::new(),
@@ -984,10 +973,7 @@ mod tests {
     fn a_dense_handoff_schedule_offers_once_per_grid_step() {
         // One Taylor-model tube of the 5% guard, handed off at the first
         // offer (from 2 s); a schedule denser than the grid must not loop.
-        let path =
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/grid4x4.toml");
-        let spec = crate::spec::load_spec(&path).unwrap();
-        let prob = crate::compile::flight_problem(&spec, [0, 1]);
+        let prob = crate::compile::default_spec_flight([0, 1]);
         let cfg = SplitConfig {
             max_pieces: 1,
             initial_pieces: 1,
@@ -1005,10 +991,7 @@ mod tests {
 
     #[test]
     fn an_unusable_step_fails_closed() {
-        let path =
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/grid4x4.toml");
-        let spec = crate::spec::load_spec(&path).unwrap();
-        let prob = crate::compile::flight_problem(&spec, [0, 1]);
+        let prob = crate::compile::default_spec_flight([0, 1]);
         for step in [0.0, -0.01, f64::NAN, f64::INFINITY] {
             let cfg = SplitConfig {
                 step,
