@@ -1,20 +1,32 @@
 //! Subdivided Taylor-model tubes (`split::tube`) on one flight of a spec:
 //! verdict, pieces, tubes computed, time.
 //! Usage: tm_split SPEC.toml dr dc [max_pieces] [fraction]
+//!        tm_split SPEC.toml all [max_pieces] [fraction]   (every flight with dr, dc ≥ 0, one at a time)
 //! Env: MERGE=t1,t2,.. (merge times), GROUP_MERGE=never|always|at-once,
 //! STEP=h (Taylor-model step of the subdivision), INITIAL=n (initial pieces of the whole box),
-//! REFRAME=t|none (reframing time), HANDOFF=first,every|none (handoffs to `reach`).
+//! REFRAME=t|none (reframing time), HANDOFF=first,every|none (handoffs to `reach`),
+//! OPENING=from,part,whole|none (`split::ShareOpening`; default: SplitConfig's).
 //! Prints a digest of the tube's steps (bit-identical runs print the same).
 fn main() {
     let a: Vec<String> = std::env::args().collect();
     let spec = shieldc::spec::load_spec(std::path::Path::new(&a[1])).expect("spec");
-    let dr: i32 = a[2].parse().unwrap();
-    let dc: i32 = a[3].parse().unwrap();
-    let maxp: usize = a.get(4).and_then(|s| s.parse().ok()).unwrap_or(64);
-    let frac: f64 = a.get(5).and_then(|s| s.parse().ok()).unwrap_or(1.0);
-    let mut prob = shieldc::compile::flight_problem(&spec, [dr, dc]);
-    prob.guard = prob.guard.map(|g| g * frac);
-    let t0 = std::time::Instant::now();
+    let all = a[2] == "all";
+    let rest = if all { &a[3..] } else { &a[4..] };
+    let flights: Vec<[i32; 2]> = if all {
+        let (r, c) = (spec.grid.rows as i32, spec.grid.cols as i32);
+        (0..r)
+            .flat_map(|dr| (0..c).map(move |dc| [dr, dc]))
+            .collect()
+    } else {
+        vec![[a[2].parse().unwrap(), a[3].parse().unwrap()]]
+    };
+    let maxp: usize = rest.first().and_then(|s| s.parse().ok()).unwrap_or(64);
+    let frac: f64 = rest.get(1).and_then(|s| s.parse().ok()).unwrap_or(1.0);
+    let problem = |d: [i32; 2]| {
+        let mut prob = shieldc::compile::flight_problem(&spec, d);
+        prob.guard = prob.guard.map(|g| g * frac);
+        prob
+    };
     let mut cfg = shieldc::split::SplitConfig {
         max_pieces: maxp,
         ..Default::default()
@@ -43,10 +55,49 @@ fn main() {
     if let Ok(v) = std::env::var("STEP") {
         cfg.step = v.parse().unwrap();
     }
+    if let Ok(v) = std::env::var("OPENING") {
+        let m: Vec<f64> = v.split(',').filter_map(|x| x.parse().ok()).collect();
+        cfg.share_opening = (m.len() == 3).then(|| shieldc::split::ShareOpening {
+            from: m[0],
+            part: m[1],
+            whole: m[2],
+        });
+    }
     let tm_cfg = shieldc::tm::TmConfig::default();
-    let (tube, st) = shieldc::split::tube(&prob, &tm_cfg, &cfg);
+    let clock = std::time::Instant::now();
+    let opening = cfg
+        .share_opening
+        .and_then(|_| shieldc::opening::Opening::compute(&problem([0, 0]), &tm_cfg, &cfg));
+    if cfg.share_opening.is_some() {
+        println!(
+            "opening: {} time={:.1}s",
+            if opening.is_some() {
+                "computed"
+            } else {
+                "failed"
+            },
+            clock.elapsed().as_secs_f64()
+        );
+    }
+    for d in flights {
+        run(&problem(d), &tm_cfg, &cfg, opening.as_ref(), d);
+    }
+    println!("total time={:.1}s", clock.elapsed().as_secs_f64());
+}
+
+fn run(
+    prob: &shieldc::reach::FlightProblem,
+    tm_cfg: &shieldc::tm::TmConfig,
+    cfg: &shieldc::split::SplitConfig,
+    opening: Option<&shieldc::opening::Opening>,
+    d: [i32; 2],
+) {
+    let t0 = std::time::Instant::now();
+    let (tube, st) = shieldc::split::tube_opened(prob, tm_cfg, cfg, opening);
     println!(
-        "{:?} t*={:.3} steps={} max_hw_xy={:.3} pieces={}x{} runs={} groups_merged={} merged_at={:?} reframed_at={:?} handoffs={} at {:?} time={:.1}s",
+        "{} {} {:?} t*={:.3} steps={} max_hw_xy={:.3} pieces={}x{} runs={} groups_merged={} merged_at={:?} reframed_at={:?} handoffs={} at {:?} opening={:?} time={:.1}s",
+        d[0],
+        d[1],
         tube.status,
         tube.t_end,
         tube.steps.len(),
@@ -59,6 +110,7 @@ fn main() {
         st.reframed_at,
         st.handoffs,
         st.handed_off_at,
+        st.opening,
         t0.elapsed().as_secs_f64()
     );
     let mut h = blake3::Hasher::new();
@@ -67,5 +119,5 @@ fn main() {
             h.update(&v.to_le_bytes());
         }
     }
-    eprintln!("digest={}", &h.finalize().to_hex()[..16]);
+    println!("digest={}", &h.finalize().to_hex()[..16]);
 }

@@ -16,6 +16,7 @@
 use crate::flight::Flight;
 use crate::footprint::{self, FootprintConfig};
 use crate::model::{Leg, Params};
+use crate::opening::Opening;
 use crate::reach::{self, FlightProblem, ReachConfig};
 use crate::spec::ShieldSpec;
 use crate::split::{self, SplitConfig};
@@ -129,18 +130,30 @@ pub fn flight_problem(spec: &ShieldSpec, d: [i32; 2]) -> FlightProblem {
 
 /// The tube of one flight by the configured engine.
 pub fn tube(prob: &FlightProblem, cfg: &CompileConfig) -> reach::Tube {
+    tube_after(prob, cfg, None, None)
+}
+
+/// [`tube`], given the first-order tube if it was computed already, and
+/// the shared opening of subdivided flights (`opening`) if there is one.
+fn tube_after(
+    prob: &FlightProblem,
+    cfg: &CompileConfig,
+    first: Option<reach::Tube>,
+    opening: Option<&Opening>,
+) -> reach::Tube {
     let taylor = || {
         if cfg.split.max_pieces > 1 {
-            split::tube(prob, &cfg.tm, &cfg.split).0
+            split::tube_opened(prob, &cfg.tm, &cfg.split, opening).0
         } else {
             tm::tube(prob, &cfg.tm)
         }
     };
+    let first = || first.unwrap_or_else(|| reach::tube(prob, &cfg.reach));
     match cfg.engine {
-        Engine::Lohner => reach::tube(prob, &cfg.reach),
+        Engine::Lohner => first(),
         Engine::Taylor => taylor(),
         Engine::Auto => {
-            let first = reach::tube(prob, &cfg.reach);
+            let first = first();
             if first.status == crate::flight::Status::Verified {
                 return first;
             }
@@ -218,10 +231,27 @@ pub fn compile_flights(
         .filter(|d| d[0] >= 0 && d[1] >= 0)
         .rev()
         .collect();
+    // First-order tubes first (`Auto` tries them before Taylor models), so
+    // that the shared opening is computed only if some flight needs it.
+    let first: Vec<Option<reach::Tube>> = match cfg.engine {
+        Engine::Taylor => vec![None; canon.len()],
+        _ => canon
+            .par_iter()
+            .map(|&c| Some(reach::tube(&flight_problem(spec, c), &cfg.reach)))
+            .collect(),
+    };
+    let needs_taylor = first.iter().any(|t| match t {
+        None => true,
+        Some(t) => cfg.engine == Engine::Auto && t.status != crate::flight::Status::Verified,
+    });
+    let opening = (needs_taylor && cfg.split.max_pieces > 1 && cfg.split.share_opening.is_some())
+        .then(|| Opening::compute(&flight_problem(spec, [0, 0]), &cfg.tm, &cfg.split))
+        .flatten();
     let tubes: Vec<reach::Tube> = canon
         .par_iter()
-        .map(|&c| {
-            let t = tube(&flight_problem(spec, c), cfg);
+        .zip(first)
+        .map(|(&c, first)| {
+            let t = tube_after(&flight_problem(spec, c), cfg, first, opening.as_ref());
             // One tube stands for up to four flights.
             for _ in 0..(1 + (c[0] > 0) as u32) * (1 + (c[1] > 0) as u32) {
                 progress();

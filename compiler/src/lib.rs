@@ -13,6 +13,7 @@ pub mod footprint;
 pub mod inspect;
 pub mod interval;
 pub mod model;
+pub mod opening;
 pub mod plot;
 pub mod provenance;
 pub mod query;

@@ -41,6 +41,7 @@
 //! box is computed and the tube is closed under the mirrors.
 
 use crate::flight::{Status, TubeStep, Unverified};
+use crate::opening::{FlightOpening, Opening};
 use crate::reach::{self, Driven, FlightProblem, Span, Tube};
 use crate::symmetry::SelfMirrors;
 use crate::tm::frame::Frame;
@@ -111,6 +112,10 @@ pub struct SplitStats {
     /// (`SplitConfig::handoff`), and the latest time of such a handoff.
     pub handoffs: usize,
     pub handed_off_at: Option<f64>,
+    /// If the flight took over the shared opening (`opening`): when, and
+    /// the largest bound on its difference from the hover then, relative
+    /// to the guard.
+    pub opening: Option<(f64, f64)>,
 }
 
 /// Tuning of the subdivision; soundness does not depend on it.
@@ -157,6 +162,29 @@ pub struct SplitConfig {
     /// failed offer costs 2–11 ms, against ~5 ms per Taylor-model step).
     /// `None`: never.
     pub handoff: Option<(f64, f64)>,
+    /// When to take over the shared opening (`opening`: the hover's pieces
+    /// up to the reframing, computed once for all flights). `None`: never.
+    pub share_opening: Option<ShareOpening>,
+}
+
+/// Which of the shared opening's marks a flight takes it over at: the
+/// last at or after `from` (s) where the bound on the flight's difference
+/// from the hover is at most `part` of the guard in every component (at
+/// most `whole` at the last mark, the reframing); from there the flight
+/// runs its own pieces. If none qualifies, the flight computes its own
+/// opening. Soundness does not depend on it.
+///
+/// Measured on the 16 flights of a 4×4 build at MODEL.md's guard
+/// (`tm_split`, two at a time): taking over at marks before 0.2 s saves
+/// little and makes the short flights cut more (`(1, 0)` 15.1 s → 22.5 s
+/// from 0.075 s with a bound of 0.4% of the guard); long flights at the
+/// reframing with bounds up to 4–7% verify at once (`(3, 3)` 8.6 s → 1.4 s),
+/// at later marks bounds of 1–1.5% are tolerated.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ShareOpening {
+    pub from: f64,
+    pub part: f64,
+    pub whole: f64,
 }
 
 /// When, at a merge time where the whole set cannot be merged, subtrees of
@@ -184,6 +212,11 @@ impl Default for SplitConfig {
             reframe_at: Some(0.5),
             step: 0.015,
             handoff: Some((2.0, 0.5)),
+            share_opening: Some(ShareOpening {
+                from: 0.2,
+                part: 0.015,
+                whole: 0.07,
+            }),
         }
     }
 }
@@ -234,6 +267,27 @@ impl Piece {
         }
     }
 
+    /// A piece of the shared opening, given at the flight's grid point
+    /// `o.k` (time `o.t`, the opening's end) by its set there; if it must
+    /// be cut, its box there is (every solution from it is in that box).
+    fn opened(o: &FlightOpening, path: &[bool], st: &TmState) -> Piece {
+        Piece {
+            b: InitBox::of(&st.deviation_box()),
+            frame: None,
+            k0: o.k,
+            t0: o.t,
+            prefix: o.steps.len(),
+            max_hw0: o.max_hw,
+            path: path.to_vec(),
+            st: st.clone(),
+            k: o.k,
+            t: o.t,
+            steps: o.steps.clone(),
+            max_hw: o.max_hw,
+            first_half: false,
+        }
+    }
+
     /// Its two halves, restarted from where it started.
     fn halves(&self, guard: &[f64; 9]) -> [Piece; 2] {
         // Frame coordinates are already scaled to the guard.
@@ -267,6 +321,17 @@ impl Piece {
 /// Fails closed: if some piece cannot be verified within the budget, the
 /// flight is unverified.
 pub fn tube(prob: &FlightProblem, tm_cfg: &TmConfig, cfg: &SplitConfig) -> (Tube, SplitStats) {
+    tube_opened(prob, tm_cfg, cfg, None)
+}
+
+/// [`tube`], starting from the shared `opening` where it serves the flight
+/// (`SplitConfig::share_opening`); the flight computes its own otherwise.
+pub fn tube_opened(
+    prob: &FlightProblem,
+    tm_cfg: &TmConfig,
+    cfg: &SplitConfig,
+    opening: Option<&Opening>,
+) -> (Tube, SplitStats) {
     if !(cfg.step.is_finite() && cfg.step > 0.0) {
         // Fail closed on a step the grid cannot use.
         let tube = Tube::failed(Status::Unverified(Unverified::Diverged), 0.0, Vec::new());
@@ -279,18 +344,23 @@ pub fn tube(prob: &FlightProblem, tm_cfg: &TmConfig, cfg: &SplitConfig) -> (Tube
     // Pieces hold their Taylor-model sets inline (~64 KB each), and the
     // restarts do Taylor-model arithmetic here: not on a caller's stack (a
     // rayon worker's 2 MiB overflowed once the frames grew a little).
-    tm::on_big_stack(|| tube_on_this_stack(prob, &tm_cfg, cfg))
+    tm::on_big_stack(|| tube_on_this_stack(prob, &tm_cfg, cfg, opening))
 }
 
 fn tube_on_this_stack(
     prob: &FlightProblem,
     tm_cfg: &TmConfig,
     cfg: &SplitConfig,
+    opening: Option<&Opening>,
 ) -> (Tube, SplitStats) {
     // Only the part of the box that the flight's own mirrors do not map
     // from elsewhere (`symmetry`, "A flight's own mirrors"): the tube is
     // closed under them at the end (`close`).
     let own = SelfMirrors::of(&prob.leg);
+    let opened = match (opening, cfg.share_opening) {
+        (Some(o), Some(share)) => o.for_flight(prob, tm_cfg, cfg, own, &share),
+        _ => None,
+    };
     let mut whole = InitBox {
         lo: prob.guard.map(|g| -g),
         hi: prob.guard,
@@ -298,8 +368,9 @@ fn tube_on_this_stack(
     for i in own.cut_components() {
         whole.lo[i] = 0.0;
     }
-    let (tube, mut stats) = tube_of_part(prob, tm_cfg, cfg, whole, own);
-    stats.images = own.order();
+    let (tube, mut stats) = tube_of_part(prob, tm_cfg, cfg, whole, own, opened.as_ref());
+    stats.images = opened.as_ref().map_or(own.order(), |o| o.images);
+    stats.opening = opened.map(|o| (o.t, o.delta_rel));
     // After a merge (or the reframing) the set was restarted from a closed
     // set and holds the images already.
     let until = stats
@@ -330,6 +401,7 @@ fn tube_of_part(
     cfg: &SplitConfig,
     whole: InitBox,
     own: SelfMirrors,
+    opening: Option<&FlightOpening>,
 ) -> (Tube, SplitStats) {
     let big_t = prob.leg.duration;
     let step = tm_cfg.step;
@@ -339,24 +411,37 @@ fn tube_of_part(
     // `T(d)`), then the flight's end.
     let n_before = (big_t / step).ceil().max(1.0) as u64;
     let grid_k = |tm: f64| (1..n_before).find(|&k| reach::grid_time(big_t, step, k) >= tm);
-    let reframe_k = cfg.reframe_at.and_then(grid_k);
-    let mut ks: Vec<u64> = cfg.merge_at.iter().filter_map(|&tm| grid_k(tm)).collect();
+    // From the whole shared opening, the reframing is at its end.
+    let reframe_k = match opening {
+        Some(o) if o.whole => cfg.reframe_at.map(|_| o.k),
+        _ => cfg.reframe_at.and_then(grid_k),
+    };
+    let after_opening = |k: &u64| opening.is_none_or(|o| *k > o.k);
+    let mut ks: Vec<u64> = cfg
+        .merge_at
+        .iter()
+        .filter_map(|&tm| grid_k(tm))
+        .filter(after_opening)
+        .collect();
     ks.extend(reframe_k);
     ks.sort_unstable();
     ks.dedup();
     let mut targets: Vec<Option<u64>> = ks.into_iter().map(Some).collect();
     targets.push(None);
-    // The initial pieces: whole levels of bisection of the part.
-    let wanted = (cfg.initial_pieces / own.order())
-        .min(cfg.max_pieces)
-        .max(1);
-    let mut live = vec![Piece::root(whole, &prob.guard)];
-    while live.len() * 2 <= wanted {
-        live = live.iter().flat_map(|p| p.halves(&prob.guard)).collect();
-        for p in live.iter_mut() {
-            p.first_half = false;
+    let mut live = match opening {
+        // The shared opening's pieces, at its end.
+        Some(o) => o
+            .pieces
+            .iter()
+            .map(|(path, st)| Piece::opened(o, path, st))
+            .collect(),
+        None => {
+            let wanted = (cfg.initial_pieces / own.order())
+                .min(cfg.max_pieces)
+                .max(1);
+            initial_pieces(whole, wanted, &prob.guard)
         }
-    }
+    };
     let mut finished: Vec<(Piece, Tube)> = Vec::new();
     for (ti, &target) in targets.iter().enumerate() {
         let mut next: Vec<Piece> = Vec::new();
@@ -711,6 +796,27 @@ fn run_to_end(
     done(t, steps, max_hw)
 }
 
+/// The first pieces of the part `whole`: whole levels of bisection, at
+/// most `wanted` pieces, in depth-first order.
+fn initial_pieces(whole: InitBox, wanted: usize, guard: &[f64; 9]) -> Vec<Piece> {
+    let mut live = vec![Piece::root(whole, guard)];
+    while live.len() * 2 <= wanted {
+        live = live.iter().flat_map(|p| p.halves(guard)).collect();
+        for p in live.iter_mut() {
+            p.first_half = false;
+        }
+    }
+    live
+}
+
+/// [`initial_pieces`] as boxes and their paths (for `opening`).
+pub(crate) fn tiling(whole: InitBox, wanted: usize, guard: &[f64; 9]) -> Vec<(InitBox, Vec<bool>)> {
+    initial_pieces(whole, wanted, guard)
+        .into_iter()
+        .map(|p| (p.b, p.path))
+        .collect()
+}
+
 /// The set of the box `b`, in deviation coordinates or in `frame`. (A
 /// frame's set of a sub-box is finite if the whole's was: the bounds only
 /// shrink.)
@@ -855,7 +961,7 @@ impl Merger<'_> {
 /// grid point, as one tube on the step ends they all share (the main grid of
 /// `reach::drive`; a piece's halved sub-steps fall inside one such interval
 /// and are hulled into it).
-fn union(parts: &[&[TubeStep]]) -> Vec<TubeStep> {
+pub(crate) fn union(parts: &[&[TubeStep]]) -> Vec<TubeStep> {
     match parts {
         [] => return Vec::new(),
         [one] => return one.to_vec(),

@@ -298,6 +298,7 @@ fn split_tubes_contain_sampled_flights() {
         reframe_at: None,
         step: 0.015,
         handoff: None,
+        share_opening: None,
     };
     let (tube, st) = split::tube(&prob, &cfg, &groups);
     eprintln!("split 0.8 guard, group merges: {:?}, {st:?}", tube.status);
@@ -355,6 +356,35 @@ fn split_tubes_contain_sampled_flights() {
     eprintln!("split 0.8 guard hover: {bad}/{n} samples outside or not in Grd at t*");
     assert!(n >= 1000);
     assert_eq!(bad, 0, "{bad} of {n} samples leave the tube");
+}
+
+/// Flights that take over the shared opening (`opening`) at MODEL.md's
+/// guard: (3, 3) at its end, (0, 3) at an earlier mark with the pieces of
+/// its own half of the box; sampled flights stay in their tubes.
+#[test]
+fn opened_tubes_contain_sampled_flights() {
+    use shieldc::opening::Opening;
+    let spec = spec();
+    let cfg = TmConfig::default();
+    let split_cfg = SplitConfig {
+        max_pieces: 1000,
+        ..SplitConfig::default()
+    };
+    let opening = Opening::compute(&flight_problem(&spec, [0, 0]), &cfg, &split_cfg).unwrap();
+    for (d, whole, images, seed) in [([3, 3], true, 1, 501), ([0, 3], false, 2, 502)] {
+        let prob = flight_problem(&spec, d);
+        let (tube, st) = split::tube_opened(&prob, &cfg, &split_cfg, Some(&opening));
+        eprintln!("opened {d:?}: {:?}, {st:?}", tube.status);
+        assert_eq!(tube.status, Status::Verified);
+        let (t, delta) = st.opening.expect("took over the opening");
+        assert_eq!(st.reframed_at == Some(t), whole, "{st:?}");
+        assert!(t >= 0.2 && delta > 0.0, "{st:?}");
+        assert_eq!(st.images, images, "{st:?}");
+        let (bad, n, _) = check_tube(&prob, &tube, &prob.guard.clone(), spec.grid.altitude, seed);
+        eprintln!("opened {d:?}: {bad}/{n} samples outside or not in Grd at t*");
+        assert!(n >= 1000);
+        assert_eq!(bad, 0, "{bad} of {n} samples leave the tube");
+    }
 }
 
 /// MODEL.md's own guard, the whole 4×4 table, subdivided: every flight

@@ -408,7 +408,7 @@ fn try_step(
 /// relative error ≤ γ_60 < 1e-12) plus, in every entry, the tail
 /// `Σ_{k≥7} norm^k/k! ≤ 2 norm^7/7!` (entries of `A^k` are at most
 /// `‖A‖∞^k`).
-fn exp_minus_identity(a: &lohner::M9, norm: f64) -> lohner::M9 {
+pub(crate) fn exp_minus_identity(a: &lohner::M9, norm: f64) -> lohner::M9 {
     let mut term = *a;
     let mut sum = *a;
     for k in 2..=6 {
@@ -473,6 +473,22 @@ impl TmState {
     /// A box enclosing the set: `range(P) + box(Z)`.
     pub fn deviation_box(&self) -> [Iv; 9] {
         deviation_box(&self.poly, &self.hull)
+    }
+    /// The set grown by the box `[-half, half]` (one error generator per
+    /// component): it holds every state within `half` of one of this set
+    /// (`None` unless `half` is finite and non-negative).
+    pub fn widened(&self, half: &[f64; 9]) -> Option<TmState> {
+        if !half.iter().all(|h| h.is_finite() && *h >= 0.0) {
+            return None;
+        }
+        let mut st = self.clone();
+        for (i, &h) in half.iter().enumerate() {
+            if h > 0.0 {
+                st.gens.push(AGen::axis(i, h));
+            }
+        }
+        st.hull = affine::hull(&st.gens);
+        Some(st)
     }
 }
 
