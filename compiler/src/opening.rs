@@ -30,8 +30,8 @@
 //! componentwise by the solution `u` of `u' = Ā u + β` (`β = |b|`), by
 //! Müller's comparison theorem for quasimonotone systems (W. Walter,
 //! *Differential and Integral Inequalities*, 1970, §12; `D⁺|δ_i| ≤ J_ii
-//! |δ_i| + Σ_{j≠i} |J_ij| |δ_j| + |b_i|`). With `c ≥ −min Ā_ii` and `N = Ā
-//! + c I ≥ 0`, `e^{Ās} = e^{−cs} e^{Ns} ≤ e^{Nh}` for `s ∈ [0, h]`, so over
+//! |δ_i| + Σ_{j≠i} |J_ij| |δ_j| + |b_i|`). With `c ≥ −min Ā_ii` and
+//! `N = Ā + c I ≥ 0`, `e^{Ās} = e^{−cs} e^{Ns} ≤ e^{Nh}` for `s ∈ [0, h]`, so over
 //! the step `u ≤ e^{Nh} (u₀ + h β)` and at its end `u ≤ e^{−ch} e^{Nh} u₀ +
 //! h e^{Nh} β`. `Ū` is validated a priori: if the bound over the step is
 //! strictly inside `[−Ū, Ū]`, `δ` cannot leave it (the first exit would
@@ -140,6 +140,12 @@ impl Opening {
             hi: hover.guard,
         };
         let tiles = split::tiling(whole, wanted, &hover.guard);
+        let boxes: Vec<InitBox> = tiles.iter().map(|t| t.0).collect();
+        // The hover is its own x and y mirror: only the pieces of a
+        // quarter of the box are run, the others are their mirror images
+        // (exact: `TmState::mirrored`), if the tiling allows.
+        let map = mirror_map(&boxes, SelfMirrors::of(&hover.leg))
+            .unwrap_or_else(|| (0..boxes.len()).map(|i| (i, [1.0; 9])).collect());
         let p = &hover.params;
         let run = |b: &InitBox| -> Option<(Vec<TmState>, Vec<TubeStep>)> {
             let mut st = TmState::from_box(b);
@@ -169,7 +175,10 @@ impl Opening {
             }
             Some((states, steps))
         };
-        let runs: Vec<_> = tiles.par_iter().map(|(b, _)| run(b)).collect();
+        let mut sources: Vec<usize> = map.iter().map(|m| m.0).collect();
+        sources.sort_unstable();
+        sources.dedup();
+        let runs: Vec<_> = sources.par_iter().map(|&i| run(&boxes[i])).collect();
         let marks: Vec<f64> = mark_ks
             .iter()
             .map(|&k| reach::grid_time(big_t, cfg.step, k))
@@ -177,11 +186,11 @@ impl Opening {
         let ends: Vec<f64> = (1..=k_r)
             .map(|k| reach::grid_time(big_t, cfg.step, k))
             .collect();
-        let mut pieces = Vec::with_capacity(runs.len());
-        for ((b, path), r) in tiles.into_iter().zip(runs) {
+        let mut ran = Vec::with_capacity(runs.len());
+        for r in runs {
             let (states, steps) = r?;
             // On the main grid (halved sub-steps hulled into their step).
-            let steps = on_grid(&steps, &ends)?
+            let steps: Vec<(f64, f64, [Iv; 9])> = on_grid(&steps, &ends)?
                 .into_iter()
                 .map(|s| {
                     // Deviation = state − reference, both enclosed.
@@ -191,11 +200,28 @@ impl Opening {
                     (s.t0, s.t1, e)
                 })
                 .collect();
+            ran.push((states, steps));
+        }
+        let mut pieces = Vec::with_capacity(tiles.len());
+        for ((b, path), (i, sg)) in tiles.into_iter().zip(map) {
+            let (states, steps) = &ran[sources.binary_search(&i).ok()?];
+            let flip = |e: &[Iv; 9]| -> [Iv; 9] {
+                core::array::from_fn(|c| {
+                    if sg[c] < 0.0 {
+                        Iv::new(-e[c].hi, -e[c].lo)
+                    } else {
+                        e[c]
+                    }
+                })
+            };
             pieces.push(HoverPiece {
                 b,
                 path,
-                states,
-                steps,
+                states: states.iter().map(|st| st.mirrored(&sg)).collect(),
+                steps: steps
+                    .iter()
+                    .map(|(t0, t1, e)| (*t0, *t1, flip(e)))
+                    .collect(),
             });
         }
         Some(Opening {
@@ -296,31 +322,40 @@ impl Opening {
     /// is one of them or maps onto one under a mirror of `own` (then they
     /// and their images cover the box); otherwise every piece, and 1.
     fn part(&self, own: SelfMirrors) -> (Vec<usize>, usize) {
-        let cut: Vec<usize> = own.cut_components().collect();
-        let inside = |b: &InitBox| cut.iter().all(|&i| b.lo[i] >= 0.0);
-        let chosen: Vec<usize> = (0..self.pieces.len())
-            .filter(|&i| inside(&self.pieces[i].b))
-            .collect();
-        let images = own.images();
-        let mirrored = |b: &InitBox, s: &[f64; 9]| {
-            let mut m = *b;
-            for (i, _) in s.iter().enumerate().filter(|(_, &si)| si < 0.0) {
-                (m.lo[i], m.hi[i]) = (-b.hi[i], -b.lo[i]);
+        let boxes: Vec<InitBox> = self.pieces.iter().map(|p| p.b).collect();
+        match mirror_map(&boxes, own) {
+            Some(map) => {
+                let mut chosen: Vec<usize> = map.iter().map(|m| m.0).collect();
+                chosen.sort_unstable();
+                chosen.dedup();
+                (chosen, own.order())
             }
-            m
-        };
-        let covered = self.pieces.iter().all(|pc| {
-            images.iter().any(|s| {
-                let m = mirrored(&pc.b, s);
-                chosen.iter().any(|&i| self.pieces[i].b == m)
-            })
-        });
-        if covered && !chosen.is_empty() {
-            (chosen, own.order())
-        } else {
-            ((0..self.pieces.len()).collect(), 1)
+            None => ((0..boxes.len()).collect(), 1),
         }
     }
+}
+
+/// For each of `boxes`, one of them in the part of the box `own` leaves
+/// to compute (lower bound 0 in its cut components) and the mirror of
+/// `own` (a sign vector; the identity first) that maps it exactly onto
+/// this one; `None` if some box is no such image.
+fn mirror_map(boxes: &[InitBox], own: SelfMirrors) -> Option<Vec<(usize, [f64; 9])>> {
+    let cut: Vec<usize> = own.cut_components().collect();
+    let inside = |b: &InitBox| cut.iter().all(|&i| b.lo[i] >= 0.0);
+    let images = own.images();
+    boxes
+        .iter()
+        .map(|b| {
+            images.iter().find_map(|s| {
+                let mut m = *b;
+                for (i, _) in s.iter().enumerate().filter(|(_, &si)| si < 0.0) {
+                    (m.lo[i], m.hi[i]) = (-b.hi[i], -b.lo[i]);
+                }
+                let i = boxes.iter().position(|c| inside(c) && *c == m)?;
+                Some((i, *s))
+            })
+        })
+        .collect()
 }
 
 /// `steps` (contiguous from 0) hulled onto the grid of step ends `ends`:
@@ -534,6 +569,26 @@ mod tests {
     }
 
     #[test]
+    fn a_mirrored_set_is_the_mirror_image() {
+        let b = InitBox {
+            lo: [-1.0, 0.0, -0.5, 0.1, -0.2, -0.3, -0.1, 0.0, -0.05],
+            hi: [0.5, 1.0, 0.5, 0.4, 0.3, 0.2, 0.1, 0.1, 0.05],
+        };
+        let st = TmState::from_box(&b).widened(&[0.01; 9]).unwrap();
+        let s = [-1.0, 1.0, 1.0, -1.0, 1.0, 1.0, 1.0, -1.0, -1.0];
+        let (d, m) = (st.deviation_box(), st.mirrored(&s).deviation_box());
+        for i in 0..9 {
+            let want = if s[i] < 0.0 {
+                Iv::new(-d[i].hi, -d[i].lo)
+            } else {
+                d[i]
+            };
+            assert_eq!((m[i].lo, m[i].hi), (want.lo, want.hi), "component {i}");
+        }
+        assert!(TmState::from_box(&b).widened(&[f64::NAN; 9]).is_none());
+    }
+
+    #[test]
     fn on_grid_hulls_sub_steps_and_refuses_gaps() {
         let st = |t0: f64, t1: f64, v: f64| TubeStep {
             t0,
@@ -576,7 +631,8 @@ mod tests {
         assert!(o.for_flight(&other, &tm_cfg, &cfg, own, &share).is_none());
     }
 
-    /// The bound against the truth: for two pieces of the opening and the
+    /// The bound against the truth: for two pieces of the opening (one run,
+    /// one the mirror image of another) and the
     /// flight to (1, 2) (whose bound grows to a quarter of the guard),
     /// sampled initial states flown with the hover's and the flight's
     /// reference (RK4, h ≤ 1 ms): at every step end the difference of
@@ -600,7 +656,13 @@ mod tests {
         };
         let mut worst = 0.0f64;
         let mut missed = 0usize;
-        for (i, seed) in [(0usize, 11u64), (21, 12)] {
+        // A piece that was run and one that is a mirror image.
+        let boxes: Vec<InitBox> = o.pieces.iter().map(|p| p.b).collect();
+        let map = mirror_map(&boxes, SelfMirrors::of(&hover.leg)).unwrap();
+        let run = (0..32).find(|&i| map[i].0 == i).unwrap();
+        let image = (0..32).find(|&i| map[i].0 != i).unwrap();
+        assert_eq!((0..32).filter(|&i| map[i].0 == i).count(), 8);
+        for (i, seed) in [(run, 11u64), (image, 12)] {
             let pc = &o.pieces[i];
             let fs = flight_steps(&prob, &pc.steps);
             assert_eq!(fs.len(), pc.steps.len(), "every step bounded");

@@ -474,6 +474,21 @@ impl TmState {
     pub fn deviation_box(&self) -> [Iv; 9] {
         deviation_box(&self.poly, &self.hull)
     }
+    /// The set's image under the mirror `x ↦ s ⊙ x` (`s` a vector of
+    /// signs): exact, the signs of its rows flipped.
+    pub fn mirrored(&self, s: &[f64; 9]) -> TmState {
+        let mut st = self.clone();
+        for (i, _) in s.iter().enumerate().filter(|(_, &si)| si < 0.0) {
+            st.poly[i] = -st.poly[i];
+            for g in st.gens.iter_mut() {
+                g.g[i] = -g.g[i];
+                for k in 0..9 {
+                    g.gx[(i, k)] = -g.gx[(i, k)];
+                }
+            }
+        }
+        st
+    }
     /// The set grown by the box `[-half, half]` (one error generator per
     /// component): it holds every state within `half` of one of this set
     /// (`None` unless `half` is finite and non-negative).
