@@ -5,7 +5,7 @@
 //! Env: MERGE=t1,t2,.. (merge times), GROUP_MERGE=never|always|at-once,
 //! STEP=h (Taylor-model step of the subdivision), INITIAL=n (initial pieces of the whole box),
 //! REFRAME=t|none (reframing time), HANDOFF=first,every|none (handoffs to `reach`),
-//! OPENING=from,part,whole|none (`split::ShareOpening`; default: SplitConfig's).
+//! FRAME_MERGES=0|1 (merges in the linearised flow's frame), OPENING=from,part,whole|none (`split::ShareOpening`; default: SplitConfig's).
 //! Prints a digest of the tube's steps (bit-identical runs print the same).
 fn main() {
     let a: Vec<String> = std::env::args().collect();
@@ -51,6 +51,9 @@ fn main() {
     if let Ok(v) = std::env::var("HANDOFF") {
         let m: Vec<f64> = v.split(',').filter_map(|x| x.parse().ok()).collect();
         cfg.handoff = (m.len() == 2).then(|| (m[0], m[1]));
+    }
+    if let Ok(v) = std::env::var("FRAME_MERGES") {
+        cfg.frame_merges = v == "1";
     }
     if let Ok(v) = std::env::var("STEP") {
         cfg.step = v.parse().unwrap();

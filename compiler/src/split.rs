@@ -101,8 +101,11 @@ pub struct SplitStats {
     pub images: usize,
     /// Integrations run (failed attempts, spans and re-runs included).
     pub runs: usize,
-    /// Time at which the pieces were merged into one set, if they were.
+    /// Time at which the pieces were merged into one set, if they were,
+    /// and whether that set was restarted in a frame (`frame_merges`, or
+    /// the reframing's) rather than from the box hull.
     pub merged_at: Option<f64>,
+    pub merged_in_frame: bool,
     /// Groups of pieces merged into one before that (`GroupMerge`).
     pub groups_merged: usize,
     /// Time at which the pieces were restarted as one set in a frame, if
@@ -162,6 +165,14 @@ pub struct SplitConfig {
     /// failed offer costs 2–11 ms, against ~5 ms per Taylor-model step).
     /// `None`: never.
     pub handoff: Option<(f64, f64)>,
+    /// Whether the merges after the reframing restart the whole in the
+    /// frame of the linearised flow too (as the reframing does) instead
+    /// of from the box hull. Measured alone on the short flights at
+    /// MODEL.md's guard (`tm_split`, own openings): `(1, 0)` 16.3 s → 12.1
+    /// s, `(1, 1)` 14.3 s → 11.5 s, `(0, 1)` 12.7 s → 12.4 s; all three
+    /// then merge at 2.0 s (at 3.0–4.0 s from box hulls). Merging earlier
+    /// (at 1.0 or 1.5 s) still fails and only adds attempts.
+    pub frame_merges: bool,
     /// When to take over the shared opening (`opening`: the hover's pieces
     /// up to the reframing, computed once for all flights). `None`: never.
     pub share_opening: Option<ShareOpening>,
@@ -212,6 +223,7 @@ impl Default for SplitConfig {
             reframe_at: Some(0.5),
             step: 0.015,
             handoff: Some((2.0, 0.5)),
+            frame_merges: true,
             share_opening: Some(ShareOpening {
                 from: 0.2,
                 part: 0.015,
@@ -550,12 +562,17 @@ fn tube_of_part(
             min_end: 0.0,
         };
         stats.runs += 1;
-        // At the reframing, the whole in the frame of the linearised flow
-        // (if it can be had: otherwise this is a merge like the others).
-        let basis = (Some(k) == reframe_k)
+        // At the reframing (and with `frame_merges` at every merge), the
+        // whole in the frame of the linearised flow (if it can be had:
+        // otherwise from the box hull). Only the reframing's framed set
+        // replaces the pieces if it fails.
+        let reframing = Some(k) == reframe_k;
+        let basis = (reframing || cfg.frame_merges)
             .then(|| tm::frame::secant_frame(prob, t))
             .flatten();
         let (frame, eta, start) = restart_of(&live, &own.images(), merged_box, basis.as_ref());
+        let in_frame = frame.is_some();
+        let frame = frame.filter(|_| reframing);
         if trace {
             if let Some(f) = &frame {
                 let w: Vec<String> = (0..9)
@@ -581,6 +598,7 @@ fn tube_of_part(
             let (mut steps, max_hw) = union_of(&live);
             steps.extend(tail.steps);
             stats.merged_at = Some(t);
+            stats.merged_in_frame = in_frame;
             let max_hw = max_hw.max(tail.max_half_width_xy);
             return (
                 Tube {

@@ -266,6 +266,7 @@ fn split_tubes_contain_sampled_flights() {
         max_pieces: 2,
         initial_pieces: 1,
         reframe_at: None,
+        frame_merges: false,
         ..SplitConfig::default()
     };
     assert_ne!(split::tube(&prob, &cfg, &small).0.status, Status::Verified);
@@ -275,6 +276,7 @@ fn split_tubes_contain_sampled_flights() {
         initial_pieces: 1,
         reframe_at: None,
         handoff: None,
+        frame_merges: false,
         ..SplitConfig::default()
     };
     let (tube, st) = split::tube(&prob, &cfg, &big);
@@ -298,6 +300,7 @@ fn split_tubes_contain_sampled_flights() {
         reframe_at: None,
         step: 0.015,
         handoff: None,
+        frame_merges: false,
         share_opening: None,
     };
     let (tube, st) = split::tube(&prob, &cfg, &groups);
@@ -330,10 +333,12 @@ fn split_tubes_contain_sampled_flights() {
             // samples below check its part of the tube too.
             assert!(st.handoffs == 1 && st.handed_off_at.is_some(), "{st:?}");
         } else {
+            // A later merge, restarted in its own frame (`frame_merges`).
             assert!(
                 st.reframed_at.is_some() && st.merged_at.is_some_and(|t| t > 0.6),
                 "{st:?}"
             );
+            assert!(st.merged_in_frame, "{st:?}");
         }
         let (bad, n, _) = check_tube(&prob, &tube, &prob.guard.clone(), spec.grid.altitude, seed);
         eprintln!("split 0.8 guard, reframed from {initial}: {bad}/{n} samples outside or not in Grd at t*");
