@@ -43,6 +43,9 @@ pub struct ReachBench {
     /// with the timed ones (same machine state): what the symmetry saves.
     pub wall_seconds_no_symmetry: Vec<f64>,
     pub median_seconds_no_symmetry: f64,
+    /// Time to compute the shared opening of subdivided flights, if the
+    /// per-flight timings used one (they exclude it).
+    pub opening_seconds: Option<f64>,
     pub per_flight: Vec<FlightBench>,
 }
 
@@ -131,13 +134,17 @@ pub fn run(
     } else {
         total_flights
     };
-    // Per-flight, single-threaded timings (one pass).
+    // Per-flight, single-threaded timings (one pass), from the shared
+    // opening as in a build (timed on its own).
+    let t0 = Instant::now();
+    let opening = compile::opening_for(spec, cfg);
+    let opening_seconds = opening.as_ref().map(|_| t0.elapsed().as_secs_f64());
     let per_flight: Vec<FlightBench> = chosen
         .into_iter()
         .map(|d| {
             let prob = compile::flight_problem(spec, d);
             let t0 = Instant::now();
-            let tube = compile::tube(&prob, cfg);
+            let tube = compile::tube_with_opening(&prob, cfg, opening.as_ref());
             let micros = t0.elapsed().as_secs_f64() * 1e6;
             let dev = tightness_samples
                 .map(|n| sample_deviation(spec, d, tube.t_end, n, 7 + (d[0] * 131 + d[1]) as u64));
@@ -165,6 +172,7 @@ pub fn run(
         wall_seconds: wall,
         median_seconds_no_symmetry: median(&wall_plain),
         wall_seconds_no_symmetry: wall_plain,
+        opening_seconds,
         per_flight,
     }
 }
@@ -206,6 +214,9 @@ pub fn format(b: &ReachBench) -> String {
             est / b.threads.max(1) as f64,
             b.threads
         );
+    }
+    if let Some(t) = b.opening_seconds {
+        let _ = writeln!(s, "shared opening (`opening`, once per build): {t:.3} s");
     }
     let steps: usize = b.per_flight.iter().map(|f| f.steps).sum();
     let us: f64 = b.per_flight.iter().map(|f| f.micros).sum();

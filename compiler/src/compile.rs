@@ -133,6 +133,28 @@ pub fn tube(prob: &FlightProblem, cfg: &CompileConfig) -> reach::Tube {
     tube_after(prob, cfg, None, None)
 }
 
+/// [`tube`] for subdivided flights from a shared `opening` (what
+/// [`compile_flights`] does; `bench-reach` times flights this way).
+pub fn tube_with_opening(
+    prob: &FlightProblem,
+    cfg: &CompileConfig,
+    opening: Option<&Opening>,
+) -> reach::Tube {
+    tube_after(prob, cfg, None, opening)
+}
+
+/// The shared opening `compile_flights` computes for `spec` when its
+/// flights may need subdivided Taylor models (`None` otherwise, or if it
+/// cannot be had).
+pub fn opening_for(spec: &ShieldSpec, cfg: &CompileConfig) -> Option<Opening> {
+    let wanted = cfg.engine != Engine::Lohner
+        && cfg.split.max_pieces > 1
+        && cfg.split.share_opening.is_some();
+    wanted
+        .then(|| Opening::compute(&flight_problem(spec, [0, 0]), &cfg.tm, &cfg.split))
+        .flatten()
+}
+
 /// [`tube`], given the first-order tube if it was computed already, and
 /// the shared opening of subdivided flights (`opening`) if there is one.
 fn tube_after(
@@ -244,9 +266,7 @@ pub fn compile_flights(
         None => true,
         Some(t) => cfg.engine == Engine::Auto && t.status != crate::flight::Status::Verified,
     });
-    let opening = (needs_taylor && cfg.split.max_pieces > 1 && cfg.split.share_opening.is_some())
-        .then(|| Opening::compute(&flight_problem(spec, [0, 0]), &cfg.tm, &cfg.split))
-        .flatten();
+    let opening = needs_taylor.then(|| opening_for(spec, cfg)).flatten();
     let tubes: Vec<reach::Tube> = canon
         .par_iter()
         .zip(first)
