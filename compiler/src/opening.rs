@@ -81,14 +81,17 @@ pub struct Opening {
     /// Times of the marks (the last is the reframing's).
     marks: Vec<f64>,
     pieces: Vec<HoverPiece>,
+    states: Vec<Vec<TmState>>,
 }
 
 /// One piece of the tiling (`split::tiling`) of `Grd(origin)`.
 struct HoverPiece {
     b: InitBox,
     path: Vec<bool>,
-    /// Its set at each mark.
-    states: Vec<TmState>,
+    /// Its set at each mark is `Opening::states[source][mark]` mirrored
+    /// by `sign` (kept once per piece run: a set is ~260 KB).
+    source: usize,
+    sign: [f64; 9],
     /// `(t0, t1, E)`: every hover deviation from the piece over `[t0, t1]`
     /// lies in `E` (main grid steps, from 0 to the last mark).
     steps: Vec<(f64, f64, [Iv; 9])>,
@@ -202,9 +205,11 @@ impl Opening {
                 .collect();
             ran.push((states, steps));
         }
+        let (states, ran_steps): (Vec<_>, Vec<_>) = ran.into_iter().unzip();
         let mut pieces = Vec::with_capacity(tiles.len());
         for ((b, path), (i, sg)) in tiles.into_iter().zip(map) {
-            let (states, steps) = &ran[sources.binary_search(&i).ok()?];
+            let source = sources.binary_search(&i).ok()?;
+            let steps = &ran_steps[source];
             let flip = |e: &[Iv; 9]| -> [Iv; 9] {
                 core::array::from_fn(|c| {
                     if sg[c] < 0.0 {
@@ -217,7 +222,8 @@ impl Opening {
             pieces.push(HoverPiece {
                 b,
                 path,
-                states: states.iter().map(|st| st.mirrored(&sg)).collect(),
+                source,
+                sign: sg,
                 steps: steps
                     .iter()
                     .map(|(t0, t1, e)| (*t0, *t1, flip(e)))
@@ -230,6 +236,7 @@ impl Opening {
             wanted,
             marks,
             pieces,
+            states,
         })
     }
 
@@ -294,7 +301,8 @@ impl Opening {
             let u = r[n - 1].1;
             delta_rel = delta_rel.max(rel(&u));
             let pc = &self.pieces[i];
-            pieces.push((pc.path.clone(), pc.states[m].widened(&u)?));
+            let st = self.states[pc.source][m].mirrored(&pc.sign);
+            pieces.push((pc.path.clone(), st.widened(&u)?));
             let steps: Vec<TubeStep> = r[..n].iter().map(|s| s.0.clone()).collect();
             max_hw = r[..n].iter().map(|s| s.2).fold(max_hw, f64::max);
             parts.push(steps);
@@ -535,7 +543,8 @@ mod tests {
             .map(|(b, path)| HoverPiece {
                 b,
                 path,
-                states: Vec::new(),
+                source: 0,
+                sign: [1.0; 9],
                 steps: Vec::new(),
             })
             .collect();
@@ -545,6 +554,7 @@ mod tests {
             wanted: 32,
             marks: vec![0.5],
             pieces,
+            states: Vec::new(),
         }
     }
 
