@@ -253,30 +253,47 @@ pub fn compile_flights(
         .filter(|d| d[0] >= 0 && d[1] >= 0)
         .rev()
         .collect();
+    // One tube stands for up to four flights.
+    let tick = |c: [i32; 2]| {
+        for _ in 0..(1 + (c[0] > 0) as u32) * (1 + (c[1] > 0) as u32) {
+            progress();
+        }
+    };
     // First-order tubes first (`Auto` tries them before Taylor models), so
-    // that the shared opening is computed only if some flight needs it.
+    // that the shared opening is computed only if some flight needs it. A
+    // flight is counted done once its tube is final.
+    let is_final = |t: &reach::Tube| {
+        cfg.engine == Engine::Lohner || t.status == crate::flight::Status::Verified
+    };
+    let needs_taylor = |t: &Option<reach::Tube>| t.as_ref().is_none_or(|t| !is_final(t));
     let first: Vec<Option<reach::Tube>> = match cfg.engine {
         Engine::Taylor => vec![None; canon.len()],
         _ => canon
             .par_iter()
-            .map(|&c| Some(reach::tube(&flight_problem(spec, c), &cfg.reach)))
+            .map(|&c| {
+                let t = Some(reach::tube(&flight_problem(spec, c), &cfg.reach));
+                if !needs_taylor(&t) {
+                    tick(c);
+                }
+                t
+            })
             .collect(),
     };
-    let needs_taylor = first.iter().any(|t| match t {
-        None => true,
-        Some(t) => cfg.engine == Engine::Auto && t.status != crate::flight::Status::Verified,
-    });
-    let opening = needs_taylor.then(|| opening_for(spec, cfg)).flatten();
+    let opening = first
+        .iter()
+        .any(needs_taylor)
+        .then(|| opening_for(spec, cfg))
+        .flatten();
     let tubes: Vec<reach::Tube> = canon
         .par_iter()
         .zip(first)
-        .map(|(&c, first)| {
-            let t = tube_after(&flight_problem(spec, c), cfg, first, opening.as_ref());
-            // One tube stands for up to four flights.
-            for _ in 0..(1 + (c[0] > 0) as u32) * (1 + (c[1] > 0) as u32) {
-                progress();
+        .map(|(&c, first)| match first {
+            Some(t) if is_final(&t) => t,
+            first => {
+                let t = tube_after(&flight_problem(spec, c), cfg, first, opening.as_ref());
+                tick(c);
+                t
             }
-            t
         })
         .collect();
     let cols = spec.grid.cols as usize;
@@ -313,4 +330,32 @@ pub fn guard_sample(
         let centre = if j == 2 { altitude } else { 0.0 };
         centre + guard[j] * u
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+
+    /// Every flight is counted done exactly once, whichever engine made
+    /// its tube (the first-order pass counts the final ones itself).
+    #[test]
+    fn progress_counts_every_flight_once() {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/grid4x4.toml");
+        let spec = crate::spec::load_spec(&path).unwrap();
+        for engine in [Engine::Auto, Engine::Lohner] {
+            let cfg = CompileConfig {
+                engine,
+                ..CompileConfig::default()
+            };
+            let n = AtomicUsize::new(0);
+            let flights = compile_flights(&spec, &cfg, &|| {
+                n.fetch_add(1, Ordering::Relaxed);
+            });
+            assert_eq!(flights.len(), 49);
+            assert!(flights.iter().all(|f| f.verified()), "{engine:?}");
+            assert_eq!(n.load(Ordering::Relaxed), 49, "{engine:?}");
+        }
+    }
 }
