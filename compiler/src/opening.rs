@@ -657,7 +657,8 @@ mod tests {
         let hover = thesis([0, 0]);
         let prob = thesis([1, 2]);
         let o = Opening::compute(&hover, &TmConfig::default(), &split_cfg()).unwrap();
-        assert_eq!(o.pieces.len(), 32);
+        let n = o.pieces.len();
+        assert_eq!(n, split_cfg().initial_pieces);
         assert_eq!(o.marks.len(), 7);
         let p = prob.params;
         let dev = |leg: &crate::model::Leg, t: f64, x: &[f64; 9]| -> [f64; 9] {
@@ -669,9 +670,9 @@ mod tests {
         // A piece that was run and one that is a mirror image.
         let boxes: Vec<InitBox> = o.pieces.iter().map(|p| p.b).collect();
         let map = mirror_map(&boxes, SelfMirrors::of(&hover.leg)).unwrap();
-        let run = (0..32).find(|&i| map[i].0 == i).unwrap();
-        let image = (0..32).find(|&i| map[i].0 != i).unwrap();
-        assert_eq!((0..32).filter(|&i| map[i].0 == i).count(), 8);
+        let run = (0..n).find(|&i| map[i].0 == i).unwrap();
+        let image = (0..n).find(|&i| map[i].0 != i).unwrap();
+        assert_eq!((0..n).filter(|&i| map[i].0 == i).count(), n / 4);
         for (i, seed) in [(run, 11u64), (image, 12)] {
             let pc = &o.pieces[i];
             let fs = flight_steps(&prob, &pc.steps);

@@ -144,7 +144,13 @@ pub struct SplitConfig {
     /// the widest 1.405 m against 1.257 m; 11 of the 16 framed sets verify
     /// at once (from 64: all but `(0, 1)`, `(1, 0)`), and the short flights
     /// `(0, 1)`, `(1, 0)`, `(1, 1)` take about as long as from 64. From 16
-    /// it is slower and wider (the hover 10.4 s and 1.459 m).
+    /// it is slower and wider (the hover 10.4 s and 1.459 m). 64 again
+    /// since the shared opening (`opening`) and `frame_merges`: the long
+    /// flights no longer pay for the pieces' first half second, and from
+    /// 64 smaller pieces their framed sets verify at once with larger
+    /// bounds (`ShareOpening::whole`); over the 16 flights (`tm_split`, one
+    /// at a time) 70.8 s against 86.3 s from 32, the short flights faster
+    /// too (`(0, 1)` 10.5 s → 7.4 s).
     pub initial_pieces: usize,
     /// Time (s) at which the pieces are restarted as one set in the frame
     /// of the linearised flow (`tm::frame`), which is then cut where it
@@ -190,7 +196,9 @@ pub struct SplitConfig {
 /// little and makes the short flights cut more (`(1, 0)` 15.1 s → 22.5 s
 /// from 0.075 s with a bound of 0.4% of the guard); long flights at the
 /// reframing with bounds up to 4–7% verify at once (`(3, 3)` 8.6 s → 1.4 s),
-/// at later marks bounds of 1–1.5% are tolerated.
+/// at later marks bounds of 1–1.5% are tolerated (3.2% at 0.30 s made
+/// `(1, 2)` 7.0 s → 8.8 s). From 64 initial pieces, bounds up to 12% at
+/// the reframing verify at once (`(2, 2)` 7.9 s → 1.6 s with 11.7%).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ShareOpening {
     pub from: f64,
@@ -219,7 +227,7 @@ impl Default for SplitConfig {
             max_pieces: 1,
             merge_at: [2.0, 2.5, 3.0, 4.0],
             group_merge: GroupMerge::Always,
-            initial_pieces: 32,
+            initial_pieces: 64,
             reframe_at: Some(0.5),
             step: 0.015,
             handoff: Some((2.0, 0.5)),
@@ -227,7 +235,7 @@ impl Default for SplitConfig {
             share_opening: Some(ShareOpening {
                 from: 0.2,
                 part: 0.015,
-                whole: 0.07,
+                whole: 0.15,
             }),
         }
     }

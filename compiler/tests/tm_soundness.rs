@@ -364,7 +364,7 @@ fn split_tubes_contain_sampled_flights() {
 }
 
 /// Flights that take over the shared opening (`opening`) at MODEL.md's
-/// guard: (3, 3) at its end, (0, 3) at an earlier mark with the pieces of
+/// guard: (3, 3) at its end, (0, 2) at an earlier mark with the pieces of
 /// its own half of the box; sampled flights stay in their tubes.
 #[test]
 fn opened_tubes_contain_sampled_flights() {
@@ -376,7 +376,7 @@ fn opened_tubes_contain_sampled_flights() {
         ..SplitConfig::default()
     };
     let opening = Opening::compute(&flight_problem(&spec, [0, 0]), &cfg, &split_cfg).unwrap();
-    for (d, whole, images, seed) in [([3, 3], true, 1, 501), ([0, 3], false, 2, 502)] {
+    for (d, whole, images, seed) in [([3, 3], true, 1, 501), ([0, 2], false, 2, 502)] {
         let prob = flight_problem(&spec, d);
         let (tube, st) = split::tube_opened(&prob, &cfg, &split_cfg, Some(&opening));
         eprintln!("opened {d:?}: {:?}, {st:?}", tube.status);
