@@ -1,5 +1,5 @@
 //! The opening shared by every flight: the first half second of a
-//! subdivided flight (`split`: 32 pieces of `Grd(origin)` up to the
+//! subdivided flight (`split`: 64 pieces of `Grd(origin)` up to the
 //! reframing) costs most of its time, and in it the references of
 //! different flights barely differ. So the pieces are run once, for the
 //! hover, and each flight takes them over, with a bound on how far its own
