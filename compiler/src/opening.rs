@@ -189,9 +189,10 @@ impl Opening {
         let ends: Vec<f64> = (1..=k_r)
             .map(|k| reach::grid_time(big_t, cfg.step, k))
             .collect();
-        let mut ran = Vec::with_capacity(runs.len());
+        let mut states = Vec::with_capacity(runs.len());
+        let mut ran_steps = Vec::with_capacity(runs.len());
         for r in runs {
-            let (states, steps) = r?;
+            let (st, steps) = r?;
             // On the main grid (halved sub-steps hulled into their step).
             let steps: Vec<(f64, f64, [Iv; 9])> = on_grid(&steps, &ends)?
                 .into_iter()
@@ -203,30 +204,20 @@ impl Opening {
                     (s.t0, s.t1, e)
                 })
                 .collect();
-            ran.push((states, steps));
+            states.push(st);
+            ran_steps.push(steps);
         }
-        let (states, ran_steps): (Vec<_>, Vec<_>) = ran.into_iter().unzip();
         let mut pieces = Vec::with_capacity(tiles.len());
         for ((b, path), (i, sg)) in tiles.into_iter().zip(map) {
             let source = sources.binary_search(&i).ok()?;
-            let steps = &ran_steps[source];
-            let flip = |e: &[Iv; 9]| -> [Iv; 9] {
-                core::array::from_fn(|c| {
-                    if sg[c] < 0.0 {
-                        Iv::new(-e[c].hi, -e[c].lo)
-                    } else {
-                        e[c]
-                    }
-                })
-            };
             pieces.push(HoverPiece {
                 b,
                 path,
                 source,
                 sign: sg,
-                steps: steps
+                steps: ran_steps[source]
                     .iter()
-                    .map(|(t0, t1, e)| (*t0, *t1, flip(e)))
+                    .map(|(t0, t1, e)| (*t0, *t1, mirrored(e, &sg)))
                     .collect(),
             });
         }
@@ -355,15 +346,24 @@ fn mirror_map(boxes: &[InitBox], own: SelfMirrors) -> Option<Vec<(usize, [f64; 9
         .iter()
         .map(|b| {
             images.iter().find_map(|s| {
-                let mut m = *b;
-                for (i, _) in s.iter().enumerate().filter(|(_, &si)| si < 0.0) {
-                    (m.lo[i], m.hi[i]) = (-b.hi[i], -b.lo[i]);
-                }
+                let ivs = core::array::from_fn(|i| Iv::new(b.lo[i], b.hi[i]));
+                let m = InitBox::of(&mirrored(&ivs, s));
                 let i = boxes.iter().position(|c| inside(c) && *c == m)?;
                 Some((i, *s))
             })
         })
         .collect()
+}
+
+/// The image of a box under the mirror `x ↦ s ⊙ x` (exact).
+fn mirrored(e: &[Iv; 9], s: &[f64; 9]) -> [Iv; 9] {
+    core::array::from_fn(|i| {
+        if s[i] < 0.0 {
+            Iv::new(-e[i].hi, -e[i].lo)
+        } else {
+            e[i]
+        }
+    })
 }
 
 /// `steps` (contiguous from 0) hulled onto the grid of step ends `ends`:
