@@ -5,41 +5,40 @@
 
 use std::path::{Path, PathBuf};
 
-/// The compiler modules whose code can change a table's bytes (the CLI,
-/// plots and benchmarks cannot).
-const TABLE_SOURCES: &[&str] = &[
-    "archive.rs",
-    "build.rs",
-    "compile.rs",
-    "flight.rs",
-    "footprint.rs",
-    "interval.rs",
-    "model.rs",
-    "provenance.rs",
-    "reach.rs",
-    "scalar.rs",
-    "spec.rs",
-    "split.rs",
-    "symmetry.rs",
-    "table.rs",
+/// The compiler modules whose code cannot change a table's bytes (the
+/// CLI, plots, benchmarks and read-only tools). Every other module of
+/// `src/` is fingerprinted, so a new one counts unless it is listed here
+/// (a list of the modules that *do* count once missed `opening.rs`).
+const NOT_TABLE_SOURCES: &[&str] = &[
+    "bench.rs",
+    "bench_reach.rs",
+    "inspect.rs",
+    "main.rs",
+    "plot.rs",
+    "query.rs",
+    "verify.rs",
 ];
 
 fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let mut files: Vec<PathBuf> = TABLE_SOURCES
-        .iter()
-        .map(|f| root.join("src").join(f))
-        .collect();
-    // The Taylor-model engine (all of src/tm, so that a new module there
-    // cannot be missed) and the runtime's writer and format constants (all
+    let mut files: Vec<PathBuf> = Vec::new();
+    // The compiler's modules but the excluded, the Taylor-model engine
+    // (all of src/tm) and the runtime's writer and format constants (all
     // of runtime/src).
-    for dir in [root.join("src/tm"), root.join("../runtime/src")] {
+    for dir in [
+        root.join("src"),
+        root.join("src/tm"),
+        root.join("../runtime/src"),
+    ] {
         // A directory is scanned whole by cargo: added files count too.
         println!("cargo:rerun-if-changed={}", dir.display());
-        if let Ok(rd) = std::fs::read_dir(dir) {
+        if let Ok(rd) = std::fs::read_dir(&dir) {
             for e in rd.flatten() {
-                if e.path().extension().is_some_and(|x| x == "rs") {
-                    files.push(e.path());
+                let p = e.path();
+                let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
+                let excluded = dir == root.join("src") && NOT_TABLE_SOURCES.contains(&name);
+                if p.extension().is_some_and(|x| x == "rs") && !excluded {
+                    files.push(p);
                 }
             }
         }
