@@ -5,7 +5,8 @@
 //! Env: MERGE=t1,t2,.. (merge times), GROUP_MERGE=never|always|at-once,
 //! STEP=h (Taylor-model step of the subdivision), INITIAL=n (initial pieces of the whole box),
 //! REFRAME=t|none (reframing time), HANDOFF=first,every|none (handoffs to `reach`),
-//! FRAME_MERGES=0|1 (merges in the linearised flow's frame), OPENING=from,part,whole|none (`split::ShareOpening`; default: SplitConfig's).
+//! FRAME_MERGES=0|1 (merges in the linearised flow's frame), OPENING=from,part,whole|none (`split::ShareOpening`; default: SplitConfig's),
+//! JAC_ORDER=n (`TmConfig::jacobian_order`), WIDEST=1 (prints the tube's x/y half-widths at a few times and its widest steps).
 //! Prints a digest of the tube's steps (bit-identical runs print the same).
 fn main() {
     let a: Vec<String> = std::env::args().collect();
@@ -66,7 +67,10 @@ fn main() {
             whole: m[2],
         });
     }
-    let tm_cfg = shieldc::tm::TmConfig::default();
+    let mut tm_cfg = shieldc::tm::TmConfig::default();
+    if let Ok(v) = std::env::var("JAC_ORDER") {
+        tm_cfg.jacobian_order = v.parse().unwrap();
+    }
     let clock = std::time::Instant::now();
     let opening = cfg
         .share_opening
@@ -116,6 +120,27 @@ fn run(
         st.opening,
         t0.elapsed().as_secs_f64()
     );
+    if std::env::var("WIDEST").is_ok() {
+        let mut w: Vec<(f64, f64)> = tube
+            .steps
+            .iter()
+            .map(|s| {
+                (
+                    s.t0,
+                    (0..2)
+                        .map(|i| 0.5 * (s.hi[i] - s.lo[i]))
+                        .fold(0.0, f64::max),
+                )
+            })
+            .collect();
+        for t in [0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0] {
+            if let Some(x) = w.iter().find(|x| x.0 >= t) {
+                eprintln!("  width at {:.2}: {:.3}", x.0, x.1);
+            }
+        }
+        w.sort_by(|a, b| b.1.total_cmp(&a.1));
+        eprintln!("widest steps: {:?}", &w[..3.min(w.len())]);
+    }
     let mut h = blake3::Hasher::new();
     for s in &tube.steps {
         for v in [s.t0, s.t1].iter().chain(s.lo.iter()).chain(s.hi.iter()) {

@@ -45,6 +45,18 @@ pub trait Scalar:
     fn scale(self, c: f64) -> Self {
         self * Self::cst(c)
     }
+    /// `xs[j] * m` for every `j`: the same products one by one, but a
+    /// Taylor model scans the common factor once (a `Dual`'s value
+    /// against each partial derivative: a third of the flow's time).
+    #[inline]
+    fn mul_right_all<const K: usize>(xs: &[Self; K], m: &Self) -> [Self; K] {
+        core::array::from_fn(|j| xs[j] * *m)
+    }
+    /// `m * ys[j]` for every `j` (as [`Scalar::mul_right_all`]).
+    #[inline]
+    fn mul_left_all<const K: usize>(m: &Self, ys: &[Self; K]) -> [Self; K] {
+        core::array::from_fn(|j| *m * ys[j])
+    }
 }
 
 impl Scalar for f64 {
@@ -134,10 +146,7 @@ impl<S: Scalar> Dual<S> {
         if self.konst {
             return Dual::konst(v);
         }
-        let mut d = self.d;
-        for x in d.iter_mut() {
-            *x = *x * dv;
-        }
+        let d = S::mul_right_all(&self.d, &dv);
         Dual { v, d, konst: false }
     }
 }
@@ -222,18 +231,19 @@ impl<S: Scalar> Mul for Dual<S> {
             (true, true) => Dual::konst(v),
             (false, true) => Dual {
                 v,
-                d: self.d.map(|x| x * o.v),
+                d: S::mul_right_all(&self.d, &o.v),
                 konst: false,
             },
             (true, false) => Dual {
                 v,
-                d: o.d.map(|y| self.v * y),
+                d: S::mul_left_all(&self.v, &o.d),
                 konst: false,
             },
             (false, false) => {
-                let mut d = self.d;
-                for (x, y) in d.iter_mut().zip(o.d) {
-                    *x = *x * o.v + self.v * y;
+                let mut d = S::mul_right_all(&self.d, &o.v);
+                let vy = S::mul_left_all(&self.v, &o.d);
+                for (x, y) in d.iter_mut().zip(vy) {
+                    *x = *x + y;
                 }
                 Dual { v, d, konst: false }
             }
@@ -257,9 +267,10 @@ impl<S: Scalar> Div for Dual<S> {
                 // Here `q` was `self.v * r`: the same `r` for every part.
                 let r = o.v.recip();
                 let mut d = self.d;
-                for (x, y) in d.iter_mut().zip(o.d) {
-                    *x = (*x - q * y) * r;
+                for (x, y) in d.iter_mut().zip(S::mul_left_all(&q, &o.d)) {
+                    *x = *x - y;
                 }
+                let d = S::mul_right_all(&d, &r);
                 Dual {
                     v: q,
                     d,
@@ -313,10 +324,7 @@ impl<S: Scalar> Scalar for Dual<S> {
         if self.konst {
             return Dual::konst(self.v * k);
         }
-        let mut d = self.d;
-        for x in d.iter_mut() {
-            *x = *x * k;
-        }
+        let d = S::mul_right_all(&self.d, &k);
         Dual {
             v: self.v * k,
             d,

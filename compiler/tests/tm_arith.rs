@@ -426,3 +426,62 @@ fn affine_matrices_enclose() {
         }
     }
 }
+
+/// `Guess` (the polynomial parts alone, for the Picard iterates whose
+/// remainders are discarded) computes exactly the coefficients `Tm` does:
+/// so the iterates, and every tube, are the same bit for bit as with the
+/// full arithmetic. On the model's field along a flight and on random
+/// models through every operation.
+#[test]
+fn guesses_are_the_models_polynomials() {
+    use shieldc::tm::poly::Guess;
+    // (Where the full arithmetic gives up, an unbounded model, the guess
+    // is whatever: the step fails in its validation then.)
+    let mut compared = 0;
+    let mut same = |name: &str, g: &Guess<{ shieldc::tm::poly::NC }>, t: &Tm| {
+        if !t.r.is_finite() {
+            return;
+        }
+        compared += 1;
+        assert_eq!(g.0.d, t.d, "{name}: order");
+        assert_eq!(g.0.r.lo, 0.0);
+        assert_eq!(g.0.r.hi, 0.0);
+        for (i, (a, b)) in g.0.c.iter().zip(&t.c).enumerate() {
+            assert!(
+                a.to_bits() == b.to_bits() || (*a == 0.0 && *b == 0.0),
+                "{name}: coefficient {i}: {a} vs {b}"
+            );
+        }
+    };
+    let p = model::Params::default();
+    let leg = model::Leg::new(&p, [0.0, 0.0, 10.0], [30.0, -20.0, 10.0]);
+    let guard = [1.0, 1.0, 0.5, 0.5, 0.5, 0.5, 0.1, 0.1, 0.1];
+    for &(t0, h) in &[(0.0, 0.02), (3.0, 0.02), (leg.duration + 1.0, 0.05)] {
+        let rf = shieldc::tm::reference_tm(&p, &leg, t0, h);
+        let x: [Tm; 9] = core::array::from_fn(|i| Tm::xi(i, 0.0, guard[i]));
+        let f = model::deviation_field(&p, &rf, &x);
+        let g = model::deviation_field(&p, &rf.map(|t| Guess::of(&t)), &x.map(|t| Guess::of(&t)));
+        for i in 0..9 {
+            same("field", &g[i], &f[i]);
+        }
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    for _ in 0..20 {
+        let (ca, cb) = (rng.random_range(0.5..2.0), rng.random_range(-1.0..1.0));
+        let a = random_tm(&mut rng, ca, 0.04, 1e-6);
+        let b = random_tm(&mut rng, cb, 0.3, 1e-6);
+        let (ga, gb) = (Guess::of(&a), Guess::of(&b));
+        same("add", &(ga + gb), &(a + b));
+        same("sub", &(ga - gb), &(a - b));
+        same("mul", &(ga * gb), &(a * b));
+        same("div", &(gb / ga), &(b / a));
+        same("sin", &gb.sin(), &b.sin());
+        same("cos", &gb.cos(), &b.cos());
+        same("sqrt", &ga.sqrt(), &a.sqrt());
+        same("atan", &gb.atan(), &b.atan());
+        same("scale", &ga.scale(0.37), &a.scale(0.37));
+        let a2 = a.truncated(2);
+        same("orders", &(Guess::of(&a2) * gb), &(a2 * b));
+    }
+    assert_eq!(compared, 9 * 3 + 20 * 10, "every result compared");
+}

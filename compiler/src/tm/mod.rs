@@ -157,6 +157,22 @@ fn picard(p: &Params, rf: &RefPoint<Tm>, p0: &[Tm; 9], x: &[Tm; 9], h: f64) -> [
     core::array::from_fn(|i| p0[i] + f[i].integrate_tau().scale_h(h))
 }
 
+/// [`picard`] on the polynomial parts (`poly::Guess`): the same
+/// polynomials, remainders zero.
+fn guess_picard(
+    p: &Params,
+    rf: &RefPoint<poly::Guess<{ poly::NC }>>,
+    p0: &[Tm; 9],
+    x: &[Tm; 9],
+    h: f64,
+) -> [Tm; 9] {
+    let xg = x.map(|t| poly::Guess::of(&t));
+    let f = model::deviation_field(p, rf, &xg);
+    strip(&core::array::from_fn(|i| {
+        p0[i] + f[i].0.integrate_tau().scale_h(h)
+    }))
+}
+
 impl Tm {
     fn scale_h(self, h: f64) -> Tm {
         crate::scalar::Scalar::scale(self, h)
@@ -185,8 +201,10 @@ pub fn tm_step_guided(
     // Each application fixes one more power of τ (x₀ = P_k is right to
     // τ⁰), so after KT the kept polynomial is the fixed point up to
     // rounding; more iterations only cost (measured: identical tubes).
+    // (On the polynomial parts alone: these remainders are discarded.)
+    let rf_g = rf.map(|t| poly::Guess::of(&t));
     for _ in 0..poly::KT {
-        x = strip(&picard(p, rf, p0, &x, h));
+        x = guess_picard(p, &rf_g, p0, &x, h);
     }
     // Candidate remainder from one more application.
     let y = picard(p, rf, p0, &x, h);

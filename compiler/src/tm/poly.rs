@@ -174,6 +174,59 @@ fn bernstein_f64(c: &[f64]) -> (f64, f64) {
     (b0.min(b1).min(b2.min(b3)), b0.max(b1).max(b2.max(b3)))
 }
 
+/// Taylor coefficients `f^{(k)}(x)/k!` over `x ∈ X` of the intrinsics
+/// ([`TmN::compose`] and [`Guess`]'s use the same).
+fn fact(k: usize) -> Iv {
+    // k! is an exact small integer.
+    Iv::point((1..=k).map(|i| i as f64).product::<f64>())
+}
+fn sin_coef(k: usize, x: Iv) -> Iv {
+    // sin^{(k)} = sin, cos, -sin, -cos, ... (period 4).
+    let d = match k % 4 {
+        0 => x.sin(),
+        1 => x.cos(),
+        2 => -x.sin(),
+        _ => -x.cos(),
+    };
+    d / fact(k)
+}
+fn cos_coef(k: usize, x: Iv) -> Iv {
+    let d = match k % 4 {
+        0 => x.cos(),
+        1 => -x.sin(),
+        2 => -x.cos(),
+        _ => x.sin(),
+    };
+    d / fact(k)
+}
+fn sqrt_coef(k: usize, x: Iv) -> Iv {
+    // sqrt^{(k)}(x)/k! = C(1/2, k) x^{1/2 - k}, C(1/2, k) exact dyadics.
+    const BIN: [f64; 5] = [1.0, 0.5, -0.125, 0.0625, -0.0390625];
+    Iv::point(BIN[k]) * (x.sqrt() / ipow(x, k))
+}
+fn atan_coef(k: usize, x: Iv) -> Iv {
+    // atan^{(k)}(x)/k!, q = 1 + x²: 1/q, -x/q², (3x² - 1)/(3q³),
+    // x(1 - x²)/q⁴.
+    let one = Iv::point(1.0);
+    let q = one + x.sqr();
+    match k {
+        0 => x.atan(),
+        1 => one / q,
+        2 => -(x / q.sqr()),
+        3 => (Iv::point(3.0) * x.sqr() - one) / (Iv::point(3.0) * q * q.sqr()),
+        _ => x * (one - x.sqr()) / q.sqr().sqr(),
+    }
+}
+fn recip_coef(k: usize, x: Iv) -> Iv {
+    // (1/x)^{(k)}/k! = (-1)^k / x^{k+1}.
+    let v = Iv::point(1.0) / ipow(x, k + 1);
+    if k % 2 == 1 {
+        -v
+    } else {
+        v
+    }
+}
+
 #[inline]
 fn up(x: f64) -> f64 {
     x.next_up()
@@ -512,29 +565,13 @@ impl<const N: usize> TmN<N> {
         out
     }
 
-    /// [`Self::compose`] for a function given by its derivatives
-    /// `deriv(k, X) ∋ f^{(k)}(x)`, `x ∈ X`.
-    fn compose_derivs(&self, deriv: impl Fn(usize, Iv) -> Iv) -> Self {
-        // k! is an exact small integer.
-        let fact = |k: usize| (1..=k).map(|i| i as f64).product::<f64>();
-        self.compose(|k, x| deriv(k, x) / Iv::point(fact(k)))
-    }
-
     /// `1 / self`, requiring `range(self)` to exclude 0.
     pub fn recip(&self) -> Self {
         let x = self.lagrange_range();
         if !(x.lo > 0.0 || x.hi < 0.0) || !self.is_finite() {
             return Self::entire();
         }
-        // (1/x)^{(k)}/k! = (-1)^k / x^{k+1}.
-        self.compose(|k, x| {
-            let v = Iv::point(1.0) / ipow(x, k + 1);
-            if k % 2 == 1 {
-                -v
-            } else {
-                v
-            }
-        })
+        self.compose(recip_coef)
     }
 
     /// Where the Lagrange point `ζ` (between `x₀` and every value) lies:
@@ -591,6 +628,16 @@ impl<const N: usize> Neg for TmN<N> {
     }
 }
 
+/// A factor's [`TmN::scan`]: computed once for a factor shared by several
+/// products (the value of a `Dual` against each partial derivative).
+type Scan = ([f64; DEG + 1], [f64; KT + 1], [bool; NM], Iv);
+
+/// Is the remainder exactly zero (then the other factor's range is not
+/// needed)?
+fn zero_r(r: Iv) -> bool {
+    r.lo == 0.0 && r.hi == 0.0
+}
+
 impl<const N: usize> Mul for TmN<N> {
     type Output = Self;
     fn mul(self, o: Self) -> Self {
@@ -598,22 +645,83 @@ impl<const N: usize> Mul for TmN<N> {
             let d = self.d.min(o.d) as usize;
             return self.truncated(d) * o.truncated(d);
         }
+        // Ranges are needed only against a non-zero remainder.
+        let sa = self.scan(!zero_r(o.r));
+        let sb = o.scan(!zero_r(self.r));
+        self.mul_scanned(&sa, &o, &sb)
+    }
+}
+
+impl<const N: usize> TmN<N> {
+    /// The product of two models of the same order, given their scans
+    /// (each with its range if the other's remainder is not zero).
+    fn mul_scanned(&self, sa: &Scan, o: &Self, sb: &Scan) -> Self {
+        let dm = self.d as usize;
+        let zero = zero_r;
+        let (na, ta, nza, rng_a) = *sa;
+        let (nb, tb_, nzb, rng_b) = *sb;
+        // (The norms are rounded up, so a zero norm is the smallest
+        // positive double, not 0.)
+        let a_tau = ta[1..].iter().any(|&x| x > f64::from_bits(1));
+        let b_tau = tb_[1..].iter().any(|&x| x > f64::from_bits(1));
+        let mut out = self.product(&nza, a_tau, o, &nzb, b_tau);
+        // Dropped: ξ-degree > d (|monomial| ≤ 1) ...
+        let mut drop_x = 0.0;
+        for da in 0..=dm {
+            for db in (dm + 1 - da)..=dm {
+                drop_x += na[da] * nb[db];
+            }
+        }
+        // ... and τ-degree > KT.
+        let mut drop_t = 0.0;
+        for k in 0..=KT {
+            for l in (KT + 1 - k)..=KT {
+                drop_t += ta[k] * tb_[l];
+            }
+        }
+        // Σ|c| = Σ_d na[d] (each already rounded up); round the sum up.
+        let l1a = up(na.iter().sum::<f64>() * (1.0 + SUM));
+        let l1b = up(nb.iter().sum::<f64>() * (1.0 + SUM));
+        let round = l1a * l1b * ERR;
+        let drop = up(up(up(drop_x + drop_t) * (1.0 + ERR)) + round) + TINY;
+        // Remainders: (A + ra)(B + rb) - AB = A rb + ra B + ra rb.
+        let mut r = self.r * o.r + Iv::sym(drop);
+        if !zero(o.r) {
+            r = r + rng_a * o.r;
+        }
+        if !zero(self.r) {
+            r = r + self.r * rng_b;
+        }
+        out.r = r;
+        if !out.r.is_finite() {
+            return Self::entire();
+        }
+        out
+    }
+}
+
+impl<const N: usize> TmN<N> {
+    /// The polynomial part of the product of two models of the same order
+    /// (remainder zero), given which rows of each are not all zero and
+    /// whether each has a power of `τ`.
+    fn product(
+        &self,
+        nza: &[bool; NM],
+        a_tau: bool,
+        o: &Self,
+        nzb: &[bool; NM],
+        b_tau: bool,
+    ) -> Self {
         let dm = self.d as usize;
         let tb = tables();
         let mut out = Self::zero();
         out.d = self.d;
-        let zero = |r: Iv| r.lo == 0.0 && r.hi == 0.0;
-        // Ranges are needed only against a non-zero remainder.
-        let (na, ta, nza, rng_a) = self.scan(!zero(o.r));
-        let (nb, tb_, nzb, rng_b) = o.scan(!zero(self.r));
         // Kept monomials: ξ-degree ≤ d and τ-degree ≤ KT (partners are in
         // graded order, so the product's degree never decreases).
         // The τ-convolution of two rows, written out (KT = 3) so that it
         // compiles to straight-line vector code; a factor without τ (the
         // state polynomials, constants) takes the short form.
         const _: () = assert!(KT == 3);
-        let a_tau = ta[1..].iter().any(|&x| x != 0.0);
-        let b_tau = tb_[1..].iter().any(|&x| x != 0.0);
         for a in 0..nm(dm as u8) {
             if !nza[a] {
                 continue;
@@ -650,38 +758,21 @@ impl<const N: usize> Mul for TmN<N> {
                 }
             }
         }
-        // Dropped: ξ-degree > d (|monomial| ≤ 1) ...
-        let mut drop_x = 0.0;
-        for da in 0..=dm {
-            for db in (dm + 1 - da)..=dm {
-                drop_x += na[da] * nb[db];
-            }
-        }
-        // ... and τ-degree > KT.
-        let mut drop_t = 0.0;
-        for k in 0..=KT {
-            for l in (KT + 1 - k)..=KT {
-                drop_t += ta[k] * tb_[l];
-            }
-        }
-        // Σ|c| = Σ_d na[d] (each already rounded up); round the sum up.
-        let l1a = up(na.iter().sum::<f64>() * (1.0 + SUM));
-        let l1b = up(nb.iter().sum::<f64>() * (1.0 + SUM));
-        let round = l1a * l1b * ERR;
-        let drop = up(up(up(drop_x + drop_t) * (1.0 + ERR)) + round) + TINY;
-        // Remainders: (A + ra)(B + rb) - AB = A rb + ra B + ra rb.
-        let mut r = self.r * o.r + Iv::sym(drop);
-        if !zero(o.r) {
-            r = r + rng_a * o.r;
-        }
-        if !zero(self.r) {
-            r = r + self.r * rng_b;
-        }
-        out.r = r;
-        if !out.r.is_finite() {
-            return Self::entire();
-        }
         out
+    }
+
+    /// Which rows are not all zero, and whether some coefficient has a
+    /// power of `τ`: what [`Self::product`] needs of [`Self::scan`].
+    fn rows(&self) -> ([bool; NM], bool) {
+        let mut nz = [false; NM];
+        let mut tau = false;
+        for m in 0..nm(self.d) {
+            let cs: [f64; KT + 1] = core::array::from_fn(|k| self.c[at(m, k)]);
+            let row = cs[0].abs() + cs[1].abs() + cs[2].abs() + cs[3].abs();
+            nz[m] = row != 0.0;
+            tau |= cs[1] != 0.0 || cs[2] != 0.0 || cs[3] != 0.0;
+        }
+        (nz, tau)
     }
 }
 
@@ -710,6 +801,29 @@ impl<const N: usize> Div for TmN<N> {
 impl<const N: usize> Scalar for TmN<N> {
     /// `a / b` is `a * b.recip()` for a non-constant `b`.
     const DIV_BY_RECIP: bool = true;
+    /// `xs[j] * m` for every `j`, with `m` scanned once.
+    fn mul_right_all<const K: usize>(xs: &[Self; K], m: &Self) -> [Self; K] {
+        let sm = m.scan(xs.iter().any(|x| !zero_r(x.r)));
+        core::array::from_fn(|j| {
+            let x = &xs[j];
+            if x.d != m.d {
+                return *x * *m;
+            }
+            x.mul_scanned(&x.scan(!zero_r(m.r)), m, &sm)
+        })
+    }
+
+    /// `m * ys[j]` for every `j`, with `m` scanned once.
+    fn mul_left_all<const K: usize>(m: &Self, ys: &[Self; K]) -> [Self; K] {
+        let sm = m.scan(ys.iter().any(|y| !zero_r(y.r)));
+        core::array::from_fn(|j| {
+            let y = &ys[j];
+            if y.d != m.d {
+                return *m * *y;
+            }
+            m.mul_scanned(&sm, y, &y.scan(!zero_r(m.r)))
+        })
+    }
     fn cst(x: f64) -> Self {
         Self::constant(x)
     }
@@ -717,54 +831,166 @@ impl<const N: usize> Scalar for TmN<N> {
         Self::recip(&self)
     }
     fn sin(self) -> Self {
-        // sin^{(k)} = sin, cos, -sin, -cos, ... (period 4).
-        let d = |k: usize, x: Iv| match k % 4 {
-            0 => x.sin(),
-            1 => x.cos(),
-            2 => -x.sin(),
-            _ => -x.cos(),
-        };
-        self.compose_derivs(d)
+        self.compose(sin_coef)
     }
     fn cos(self) -> Self {
-        let d = |k: usize, x: Iv| match k % 4 {
-            0 => x.cos(),
-            1 => -x.sin(),
-            2 => -x.cos(),
-            _ => x.sin(),
-        };
-        self.compose_derivs(d)
+        self.compose(cos_coef)
     }
     fn sqrt(self) -> Self {
         let x = self.lagrange_range();
         if !(x.lo > 0.0) || !self.is_finite() {
             return Self::entire();
         }
-        // sqrt^{(k)}(x)/k! = C(1/2, k) x^{1/2 - k}, C(1/2, k) exact dyadics.
-        const BIN: [f64; 5] = [1.0, 0.5, -0.125, 0.0625, -0.0390625];
-        self.compose(|k, x| Iv::point(BIN[k]) * (x.sqrt() / ipow(x, k)))
+        self.compose(sqrt_coef)
     }
     fn atan(self) -> Self {
         if !self.is_finite() {
             return Self::entire();
         }
-        let one = Iv::point(1.0);
-        // atan^{(k)}(x)/k!, q = 1 + x²: 1/q, -x/q², (3x² - 1)/(3q³),
-        // x(1 - x²)/q⁴.
-        let coef = |k: usize, x: Iv| {
-            let q = one + x.sqr();
-            match k {
-                0 => x.atan(),
-                1 => one / q,
-                2 => -(x / q.sqr()),
-                3 => (Iv::point(3.0) * x.sqr() - one) / (Iv::point(3.0) * q * q.sqr()),
-                _ => x * (one - x.sqr()) / q.sqr().sqr(),
-            }
-        };
-        self.compose(coef)
+        self.compose(atan_coef)
     }
     fn scale(self, c: f64) -> Self {
         self.scale_exact_err(c)
+    }
+}
+
+/// The polynomial part of a Taylor model alone, for the Picard iterates
+/// that only guess the flow's polynomial (`tm::tm_step_guided` discards
+/// their remainders and validates the guess afterwards, so nothing about
+/// soundness rests on them): the same coefficients as [`TmN`]'s operations
+/// (the model's code run on it, `Scalar`), without the bookkeeping of
+/// remainders (ranges, dropped terms, rounding bounds, Lagrange
+/// remainders), which is half the cost of a product. The remainder is
+/// always zero.
+#[derive(Clone, Copy, Debug)]
+pub struct Guess<const N: usize>(pub TmN<N>);
+
+impl<const N: usize> Guess<N> {
+    /// The polynomial part of `t`.
+    pub fn of(t: &TmN<N>) -> Self {
+        let mut g = *t;
+        g.r = Iv::point(0.0);
+        Guess(g)
+    }
+
+    /// At order `min(d, order)`: the terms above dropped.
+    fn truncated(&self, d: usize) -> Self {
+        let d = d.min(self.0.d as usize);
+        let mut out = *self;
+        if d < self.0.d as usize {
+            out.0.c[nm(d as u8) * (KT + 1)..].fill(0.0);
+        }
+        out.0.d = d as u8;
+        out
+    }
+
+    /// The coefficients of [`TmN::compose`].
+    fn compose(&self, coef: impl Fn(usize, Iv) -> Iv) -> Self {
+        let n = self.0.d as usize;
+        let x0 = Iv::point(self.0.c[0]);
+        let mut d = *self;
+        d.0.c[0] = 0.0;
+        let mut out = d.scale(coef(1, x0).mid());
+        let mut dk = d;
+        for k in 2..=n {
+            dk = dk * d;
+            out = out + dk.scale(coef(k, x0).mid());
+        }
+        out.0.c[0] = coef(0, x0).mid();
+        out
+    }
+}
+
+impl<const N: usize> Add for Guess<N> {
+    type Output = Self;
+    #[inline]
+    fn add(self, o: Self) -> Self {
+        if self.0.d != o.0.d {
+            let d = self.0.d.min(o.0.d) as usize;
+            return self.truncated(d) + o.truncated(d);
+        }
+        let mut out = self;
+        for i in 0..nm(self.0.d) * (KT + 1) {
+            out.0.c[i] += o.0.c[i];
+        }
+        out
+    }
+}
+
+impl<const N: usize> Sub for Guess<N> {
+    type Output = Self;
+    #[inline]
+    fn sub(self, o: Self) -> Self {
+        self + (-o)
+    }
+}
+
+impl<const N: usize> Neg for Guess<N> {
+    type Output = Self;
+    #[inline]
+    fn neg(self) -> Self {
+        let mut out = self;
+        for x in out.0.c[..nm(self.0.d) * (KT + 1)].iter_mut() {
+            *x = -*x;
+        }
+        out
+    }
+}
+
+impl<const N: usize> Mul for Guess<N> {
+    type Output = Self;
+    fn mul(self, o: Self) -> Self {
+        if self.0.d != o.0.d {
+            let d = self.0.d.min(o.0.d) as usize;
+            return self.truncated(d) * o.truncated(d);
+        }
+        let (nza, a_tau) = self.0.rows();
+        let (nzb, b_tau) = o.0.rows();
+        Guess(self.0.product(&nza, a_tau, &o.0, &nzb, b_tau))
+    }
+}
+
+impl<const N: usize> Div for Guess<N> {
+    type Output = Self;
+    fn div(self, o: Self) -> Self {
+        if o.0.c[1..].iter().all(|&x| x == 0.0) {
+            let d = o.0.c[0];
+            let mut out = self;
+            for x in out.0.c.iter_mut() {
+                *x /= d;
+            }
+            return out;
+        }
+        self * o.recip()
+    }
+}
+
+impl<const N: usize> Scalar for Guess<N> {
+    const DIV_BY_RECIP: bool = true;
+    fn cst(x: f64) -> Self {
+        Guess(TmN::constant(x))
+    }
+    fn recip(self) -> Self {
+        self.compose(recip_coef)
+    }
+    fn sin(self) -> Self {
+        self.compose(sin_coef)
+    }
+    fn cos(self) -> Self {
+        self.compose(cos_coef)
+    }
+    fn sqrt(self) -> Self {
+        self.compose(sqrt_coef)
+    }
+    fn atan(self) -> Self {
+        self.compose(atan_coef)
+    }
+    fn scale(self, c: f64) -> Self {
+        let mut out = self;
+        for x in out.0.c[..nm(self.0.d) * (KT + 1)].iter_mut() {
+            *x *= c;
+        }
+        out
     }
 }
 
