@@ -316,7 +316,8 @@ fn tm_step_encloses_simulation() {
     let x = shieldc::tm::tm_step(&p, &rf, &x0, h).expect("step validates");
     let guides = [M9::zeros(), M9::from_element(0.05), M9::from_element(2.0)];
     for (g, hj) in guides.iter().enumerate() {
-        let xg = shieldc::tm::tm_step_guided(&p, &rf, &x0, h, Some(hj)).expect("step validates");
+        let xg =
+            shieldc::tm::tm_step_guided(&p, &rf, &x0, h, Some(hj), None).expect("step validates");
         step_encloses(&p, &leg, &guard, t0, h, &xg, 10 + g as u64);
     }
     step_encloses(&p, &leg, &guard, t0, h, &x, 3);

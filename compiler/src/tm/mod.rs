@@ -182,7 +182,7 @@ impl Tm {
 /// Validated Taylor-model flow over one step from the polynomials `p0`
 /// (in `ξ`): returns `x` with the solution in `x` for all `(ξ, τ)`.
 pub fn tm_step(p: &Params, rf: &RefPoint<Tm>, p0: &[Tm; 9], h: f64) -> Option<[Tm; 9]> {
-    tm_step_guided(p, rf, p0, h, None)
+    tm_step_guided(p, rf, p0, h, None, None)
 }
 
 /// [`tm_step`], with `hj ≥ h |∂F/∂e|` entrywise (an estimate suffices:
@@ -196,6 +196,7 @@ pub fn tm_step_guided(
     p0: &[Tm; 9],
     h: f64,
     hj: Option<&lohner::M9>,
+    hint: Option<&[Iv; 9]>,
 ) -> Option<[Tm; 9]> {
     let mut x = *p0;
     // Each application fixes one more power of τ (x₀ = P_k is right to
@@ -205,6 +206,14 @@ pub fn tm_step_guided(
     let rf_g = rf.map(|t| poly::Guess::of(&t));
     for _ in 0..poly::KT {
         x = guess_picard(p, &rf_g, p0, &x, h);
+    }
+    // The remainder of the step before (of the same length) as the first
+    // candidate: it varies little from step to step, and validates at once
+    // where it is not too small (saves the candidate's application).
+    if let Some(w) = hint {
+        if let Ok(out) = validate(p, rf, p0, &x, h, w) {
+            return Some(out);
+        }
     }
     // Candidate remainder from one more application.
     let y = picard(p, rf, p0, &x, h);
@@ -223,34 +232,53 @@ pub fn tm_step_guided(
         }
     }
     for _ in 0..12 {
-        if !w.iter().all(|v| v.is_finite()) {
-            return None;
+        match validate(p, rf, p0, &x, h, &w) {
+            Ok(out) => return Some(out),
+            Err(Some(grown)) => w = grown,
+            Err(None) => return None,
         }
-        let winf: [Iv; 9] = core::array::from_fn(|i| {
-            let m = w[i].mag();
-            w[i] + Iv::sym(0.25 * m + 1e-13)
-        });
-        let mut xw = x;
-        for i in 0..9 {
-            xw[i].r = winf[i];
-        }
-        let y = picard(p, rf, p0, &xw, h);
-        let d: [Iv; 9] = core::array::from_fn(|i| (y[i] - x[i]).range());
-        if d.iter()
-            .zip(winf.iter())
-            .all(|(a, b)| a.is_finite() && a.subset_of(*b))
-        {
-            // The solution is a fixed point of Φ, so it lies in
-            // Φ(x + winf) ⊆ x + d.
-            let mut out = x;
-            for i in 0..9 {
-                out[i].r = d[i];
-            }
-            return Some(out);
-        }
-        w = core::array::from_fn(|i| d[i].hull(winf[i]));
     }
     None
+}
+
+/// One validation of the candidate remainder `w` (grown by a quarter) for
+/// the polynomial `x`: `x` with the remainder `d = range(Φ(x + winf) − x)`
+/// if `d ⊆ winf`; otherwise the next candidate `hull(d, winf)` (`None` if
+/// not finite).
+fn validate(
+    p: &Params,
+    rf: &RefPoint<Tm>,
+    p0: &[Tm; 9],
+    x: &[Tm; 9],
+    h: f64,
+    w: &[Iv; 9],
+) -> Result<[Tm; 9], Option<[Iv; 9]>> {
+    if !w.iter().all(|v| v.is_finite()) {
+        return Err(None);
+    }
+    let winf: [Iv; 9] = core::array::from_fn(|i| {
+        let m = w[i].mag();
+        w[i] + Iv::sym(0.25 * m + 1e-13)
+    });
+    let mut xw = *x;
+    for i in 0..9 {
+        xw[i].r = winf[i];
+    }
+    let y = picard(p, rf, p0, &xw, h);
+    let d: [Iv; 9] = core::array::from_fn(|i| (y[i] - x[i]).range());
+    if d.iter()
+        .zip(winf.iter())
+        .all(|(a, b)| a.is_finite() && a.subset_of(*b))
+    {
+        // The solution is a fixed point of Φ, so it lies in
+        // Φ(x + winf) ⊆ x + d.
+        let mut out = *x;
+        for i in 0..9 {
+            out[i].r = d[i];
+        }
+        return Ok(out);
+    }
+    Err(Some(core::array::from_fn(|i| d[i].hull(winf[i]))))
 }
 
 /// The flow Jacobian's bound for the error propagation: `D_e F` along
@@ -314,8 +342,11 @@ struct StepOut {
     step: TubeStep,
     poly: [Tm; 9],
     gens: Vec<AGen>,
+    /// The flow's validated remainder over the step.
+    w: [Iv; 9],
 }
 
+#[allow(clippy::too_many_arguments)]
 fn try_step(
     prob: &FlightProblem,
     cfg: &TmConfig,
@@ -324,6 +355,7 @@ fn try_step(
     hull: &[f64; 9],
     t0: f64,
     t1: f64,
+    hint: Option<&[Iv; 9]>,
 ) -> Result<StepOut, StepFail> {
     let p = &prob.params;
     // Sterbenz: t1 - t0 is exact when t0 = 0 or t1 ≤ 2 t0.
@@ -348,7 +380,7 @@ fn try_step(
     if !(norm < lohner::MAX_STEP_NORM) {
         return Err(StepFail::Retry);
     }
-    let x = tm_step_guided(p, &rf_tm, poly, h, Some(&n_abs)).ok_or(StepFail::Retry)?;
+    let x = tm_step_guided(p, &rf_tm, poly, h, Some(&n_abs), hint).ok_or(StepFail::Retry)?;
     let c = (norm.exp() - 1.0) * (1.0 + 1e-12) + TINY;
     // |Y(s) - I| ≤ exp(s A) - I ≤ exp(h A) - I entrywise, A = |J| over the
     // a-priori box (comparison with the positive system: the Picard
@@ -418,6 +450,7 @@ fn try_step(
         step: TubeStep { t0, t1, lo, hi },
         poly: new_poly,
         gens: new_gens,
+        w: x.map(|t| t.r),
     })
 }
 
@@ -531,13 +564,22 @@ struct TmEngine<'a, 'o> {
     cfg: &'a TmConfig,
     st: TmState,
     obs: Observer<'o>,
+    /// The last step's length and flow remainder: the first candidate for
+    /// the next step of the same length (`tm_step_guided`).
+    last: Option<(f64, [Iv; 9])>,
 }
 
 impl reach::Integrator for TmEngine<'_, '_> {
     fn step(&mut self, t0: f64, t1: f64) -> Result<TubeStep, StepFail> {
         let cfg = self.cfg;
         let st = &mut self.st;
-        let out = try_step(self.prob, cfg, &st.poly, &st.gens, &st.hull, t0, t1)?;
+        let hint = self
+            .last
+            .as_ref()
+            .filter(|l| (l.0 - (t1 - t0)).abs() <= 1e-9 * l.0)
+            .map(|l| &l.1);
+        let out = try_step(self.prob, cfg, &st.poly, &st.gens, &st.hull, t0, t1, hint)?;
+        self.last = Some((t1 - t0, out.w));
         st.poly = out.poly;
         st.gens = out.gens;
         affine::reduce(&mut st.gens, cfg.max_generators);
@@ -638,6 +680,7 @@ pub fn tube_from(
             cfg,
             st: TmState::from_box(init),
             obs,
+            last: None,
         };
         reach::drive(prob, cfg.step, 8, min_end, &mut eng)
     })
@@ -657,6 +700,7 @@ pub(crate) fn run_span(
             cfg,
             st,
             obs: &mut |_, _, _| {},
+            last: None,
         };
         let out = reach::drive_span(prob, cfg.step, 8, span, &mut eng);
         (out, eng.st)
