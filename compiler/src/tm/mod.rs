@@ -210,8 +210,8 @@ pub fn tm_step_guided(
     // The remainder of the step before (of the same length) as the first
     // candidate: it varies little from step to step, and validates at once
     // where it is not too small (saves the candidate's application).
-    if let Some(w) = hint {
-        if let Ok(out) = validate(p, rf, p0, &x, h, w) {
+    if let Some(w) = hint.filter(|w| w.iter().all(|v| v.is_finite())) {
+        if let Some(out) = validate(p, rf, p0, &x, h, &mut w.clone()) {
             return Some(out);
         }
     }
@@ -232,30 +232,28 @@ pub fn tm_step_guided(
         }
     }
     for _ in 0..12 {
-        match validate(p, rf, p0, &x, h, &w) {
-            Ok(out) => return Some(out),
-            Err(Some(grown)) => w = grown,
-            Err(None) => return None,
+        if !w.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        if let Some(out) = validate(p, rf, p0, &x, h, &mut w) {
+            return Some(out);
         }
     }
     None
 }
 
-/// One validation of the candidate remainder `w` (grown by a quarter) for
-/// the polynomial `x`: `x` with the remainder `d = range(Φ(x + winf) − x)`
-/// if `d ⊆ winf`; otherwise the next candidate `hull(d, winf)` (`None` if
-/// not finite).
+/// One validation of the (finite) candidate remainder `w`, grown by a
+/// quarter to `winf`, for the polynomial `x`: `x` with the remainder `d =
+/// range(Φ(x + winf) − x)` if `d ⊆ winf`; otherwise `None`, and `w` is the
+/// next candidate `hull(d, winf)`.
 fn validate(
     p: &Params,
     rf: &RefPoint<Tm>,
     p0: &[Tm; 9],
     x: &[Tm; 9],
     h: f64,
-    w: &[Iv; 9],
-) -> Result<[Tm; 9], Option<[Iv; 9]>> {
-    if !w.iter().all(|v| v.is_finite()) {
-        return Err(None);
-    }
+    w: &mut [Iv; 9],
+) -> Option<[Tm; 9]> {
     let winf: [Iv; 9] = core::array::from_fn(|i| {
         let m = w[i].mag();
         w[i] + Iv::sym(0.25 * m + 1e-13)
@@ -276,9 +274,10 @@ fn validate(
         for i in 0..9 {
             out[i].r = d[i];
         }
-        return Ok(out);
+        return Some(out);
     }
-    Err(Some(core::array::from_fn(|i| d[i].hull(winf[i]))))
+    *w = core::array::from_fn(|i| d[i].hull(winf[i]));
+    None
 }
 
 /// The flow Jacobian's bound for the error propagation: `D_e F` along
