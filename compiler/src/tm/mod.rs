@@ -145,6 +145,101 @@ pub fn reference_tm(p: &Params, leg: &Leg, t0: f64, h: f64) -> RefPoint<Tm> {
     model::feed_forward(p, pos, vel, acc, jerk)
 }
 
+/// A Taylor model in `τ` alone (coefficients of `τ^0..τ^KT`, remainder,
+/// order): what [`reference_tm`]'s models are, in 1/200 of the space.
+#[derive(Clone, Copy)]
+struct TauTm {
+    c: [f64; poly::KT + 1],
+    r: Iv,
+    d: u8,
+}
+
+impl TauTm {
+    fn of(t: &Tm) -> Option<TauTm> {
+        t.c[poly::KT + 1..]
+            .iter()
+            .all(|&x| x == 0.0)
+            .then(|| TauTm {
+                c: core::array::from_fn(|k| t.c[k]),
+                r: t.r,
+                d: t.d,
+            })
+    }
+    fn model(&self) -> Tm {
+        let mut t = Tm::zero();
+        t.c[..poly::KT + 1].copy_from_slice(&self.c);
+        t.r = self.r;
+        t.d = self.d;
+        t
+    }
+}
+
+type RefKey = [u64; 9];
+type RefCache = std::collections::HashMap<RefKey, (Params, RefPoint<TauTm>)>;
+
+/// Most steps remembered by [`reference_tm_remembered`] (~1 KB each).
+const REF_CACHE_MAX: usize = 1 << 16;
+
+/// [`reference_tm`], remembered across calls: every piece of a flight
+/// takes the same steps, and the reference's models, the same for every
+/// state, cost a tenth of a piece's step (measured with `perf`). The
+/// models [`reference_tm`] returns (a pure function of its arguments,
+/// which are the key), so remembering them changes nothing
+/// but time (its zero coefficients are +0 where the computed ones may be
+/// −0; every operation treats them alike).
+fn reference_tm_remembered(p: &Params, leg: &Leg, t0: f64, h: f64) -> RefPoint<Tm> {
+    use std::sync::Mutex;
+    static CACHE: Mutex<Option<RefCache>> = Mutex::new(None);
+    let key: RefKey = [
+        leg.r0[0],
+        leg.r0[1],
+        leg.r0[2],
+        leg.r1[0],
+        leg.r1[1],
+        leg.r1[2],
+        leg.duration,
+        t0,
+        h,
+    ]
+    .map(f64::to_bits);
+    if let Ok(cache) = CACHE.lock() {
+        if let Some((q, rf)) = cache.as_ref().and_then(|c| c.get(&key)) {
+            if q == p {
+                return rf.map(|t| t.model());
+            }
+        }
+    }
+    let rf = reference_tm(p, leg, t0, h);
+    let compact = rf.map(|t| TauTm::of(&t));
+    let fields = [
+        compact.pos,
+        compact.vel,
+        compact.acc,
+        compact.jerk,
+        compact.omega_ff,
+    ];
+    let all = fields.iter().flatten().all(Option::is_some)
+        && [
+            compact.gamma_ff,
+            compact.phi_d,
+            compact.theta_d,
+            compact.dphi_d,
+            compact.dtheta_d,
+        ]
+        .iter()
+        .all(Option::is_some);
+    if all {
+        if let Ok(mut cache) = CACHE.lock() {
+            let c = cache.get_or_insert_with(RefCache::new);
+            if c.len() >= REF_CACHE_MAX {
+                c.clear();
+            }
+            c.insert(key, (*p, compact.map(|t| t.expect("checked"))));
+        }
+    }
+    rf
+}
+
 fn strip(x: &[Tm; 9]) -> [Tm; 9] {
     x.map(|mut t| {
         t.r = Iv::point(0.0);
@@ -362,7 +457,7 @@ fn try_step(
         return Err(StepFail::Diverged);
     }
     let h = t1 - t0;
-    let rf_tm = reference_tm(p, &prob.leg, t0, h);
+    let rf_tm = reference_tm_remembered(p, &prob.leg, t0, h);
     // Box containing the whole set at t0, for the error propagation.
     let prange: [Iv; 9] = core::array::from_fn(|i| poly[i].range());
     let b: [f64; 9] = core::array::from_fn(|i| (prange[i].mag() + hull[i]).next_up());
@@ -704,4 +799,42 @@ pub(crate) fn run_span(
         let out = reach::drive_span(prob, cfg.step, 8, span, &mut eng);
         (out, eng.st)
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The remembered reference is bit for bit the computed one (up to the
+    /// sign of zero coefficients), on a miss and on a hit, and different
+    /// parameters are not served another's.
+    #[test]
+    fn the_remembered_reference_is_the_reference() {
+        let same = |a: &RefPoint<Tm>, b: &RefPoint<Tm>| {
+            let bits = |r: &RefPoint<Tm>| {
+                let v = std::cell::RefCell::new(Vec::new());
+                r.map(|t| {
+                    let mut v = v.borrow_mut();
+                    // (0 for −0: the models' zero coefficients may be −0.)
+                    v.extend(t.c.iter().map(|x| (x + 0.0).to_bits()));
+                    v.extend([t.r.lo.to_bits(), t.r.hi.to_bits(), t.d as u64]);
+                });
+                v.into_inner()
+            };
+            assert_eq!(bits(a), bits(b));
+        };
+        let p = Params::default();
+        let leg = Leg::new(&p, [0.0, 0.0, 10.0], [7.0, -3.0, 10.0]);
+        for &(t0, h) in &[(0.0, 0.015), (0.3, 0.015), (leg.duration + 0.5, 0.0075)] {
+            let fresh = reference_tm(&p, &leg, t0, h);
+            same(&reference_tm_remembered(&p, &leg, t0, h), &fresh);
+            same(&reference_tm_remembered(&p, &leg, t0, h), &fresh);
+            let mut q = p;
+            q.mass *= 1.5;
+            same(
+                &reference_tm_remembered(&q, &leg, t0, h),
+                &reference_tm(&q, &leg, t0, h),
+            );
+        }
+    }
 }
