@@ -8,6 +8,10 @@
 //! `rapier` idea: numeric code written once, so that the thing simulated and
 //! the thing verified cannot drift apart.
 
+// A dual's partials and the operands' masks are parallel arrays indexed by
+// the variable.
+#![allow(clippy::needless_range_loop)]
+
 use crate::interval::Iv;
 use core::ops::{Add, Div, Mul, Neg, Sub};
 
@@ -45,17 +49,31 @@ pub trait Scalar:
     fn scale(self, c: f64) -> Self {
         self * Self::cst(c)
     }
-    /// `xs[j] * m` for every `j`: the same products one by one, but a
-    /// Taylor model scans the common factor once (a `Dual`'s value
-    /// against each partial derivative: a third of the flow's time).
+    /// `xs[j] * m` for every `j` in `mask` (the others are `xs[j]`): the
+    /// same products one by one, but a Taylor model scans the common
+    /// factor once (a `Dual`'s value against each partial derivative: a
+    /// third of the flow's time).
     #[inline]
-    fn mul_right_all<const K: usize>(xs: &[Self; K], m: &Self) -> [Self; K] {
-        core::array::from_fn(|j| xs[j] * *m)
+    fn mul_right_all<const K: usize>(xs: &[Self; K], m: &Self, mask: u16) -> [Self; K] {
+        core::array::from_fn(|j| {
+            if mask >> j & 1 == 1 {
+                xs[j] * *m
+            } else {
+                xs[j]
+            }
+        })
     }
-    /// `m * ys[j]` for every `j` (as [`Scalar::mul_right_all`]).
+    /// `m * ys[j]` for every `j` in `mask` (the others are `ys[j]`; as
+    /// [`Scalar::mul_right_all`]).
     #[inline]
-    fn mul_left_all<const K: usize>(m: &Self, ys: &[Self; K]) -> [Self; K] {
-        core::array::from_fn(|j| *m * ys[j])
+    fn mul_left_all<const K: usize>(m: &Self, ys: &[Self; K], mask: u16) -> [Self; K] {
+        core::array::from_fn(|j| {
+            if mask >> j & 1 == 1 {
+                *m * ys[j]
+            } else {
+                ys[j]
+            }
+        })
     }
 }
 
@@ -120,10 +138,20 @@ pub const NDUAL: usize = 9;
 #[derive(Clone, Copy, Debug)]
 pub struct Dual<S> {
     pub v: S,
+    /// The partial derivatives; those outside `nz` are exactly zero.
     pub d: [S; NDUAL],
-    /// The gradient is known to be exactly zero (a constant): lets products
-    /// and quotients with constants skip half their work.
-    pub konst: bool,
+    /// Which partials may be non-zero (bit `j`: `∂/∂x_j`). Most
+    /// intermediate values of the model depend on a few state components
+    /// (the rotation on the attitude alone), so products and sums skip the
+    /// partials that are structurally zero: with Taylor models, half of
+    /// the Jacobian's work.
+    pub nz: u16,
+}
+
+/// Bit `j` of `mask`.
+#[inline]
+fn has(mask: u16, j: usize) -> bool {
+    mask >> j & 1 == 1
 }
 
 impl<S: Scalar> Dual<S> {
@@ -131,23 +159,23 @@ impl<S: Scalar> Dual<S> {
     pub fn var(v: S, i: usize) -> Self {
         let mut d = [S::cst(0.0); NDUAL];
         d[i] = S::cst(1.0);
-        Dual { v, d, konst: false }
+        Dual { v, d, nz: 1 << i }
     }
     /// A constant (zero gradient).
     pub fn konst(v: S) -> Self {
         Dual {
             v,
             d: [S::cst(0.0); NDUAL],
-            konst: true,
+            nz: 0,
         }
     }
     #[inline]
     fn chain(self, v: S, dv: S) -> Self {
-        if self.konst {
-            return Dual::konst(v);
+        Dual {
+            v,
+            d: S::mul_right_all(&self.d, &dv, self.nz),
+            nz: self.nz,
         }
-        let d = S::mul_right_all(&self.d, &dv);
-        Dual { v, d, konst: false }
     }
 }
 
@@ -156,25 +184,17 @@ impl<S: Scalar> Add for Dual<S> {
     #[inline]
     fn add(self, o: Self) -> Self {
         let mut d = self.d;
-        if o.konst {
-            return Dual {
-                v: self.v + o.v,
-                ..self
-            };
-        }
-        if self.konst {
-            return Dual {
-                v: self.v + o.v,
-                ..o
-            };
-        }
-        for (x, y) in d.iter_mut().zip(o.d) {
-            *x = *x + y;
+        for j in 0..NDUAL {
+            match (has(self.nz, j), has(o.nz, j)) {
+                (true, true) => d[j] = d[j] + o.d[j],
+                (false, true) => d[j] = o.d[j],
+                _ => {}
+            }
         }
         Dual {
             v: self.v + o.v,
             d,
-            konst: false,
+            nz: self.nz | o.nz,
         }
     }
 }
@@ -183,25 +203,17 @@ impl<S: Scalar> Sub for Dual<S> {
     #[inline]
     fn sub(self, o: Self) -> Self {
         let mut d = self.d;
-        if o.konst {
-            return Dual {
-                v: self.v - o.v,
-                ..self
-            };
-        }
-        if self.konst {
-            return Dual {
-                v: self.v - o.v,
-                ..-o
-            };
-        }
-        for (x, y) in d.iter_mut().zip(o.d) {
-            *x = *x - y;
+        for j in 0..NDUAL {
+            match (has(self.nz, j), has(o.nz, j)) {
+                (true, true) => d[j] = d[j] - o.d[j],
+                (false, true) => d[j] = -o.d[j],
+                _ => {}
+            }
         }
         Dual {
             v: self.v - o.v,
             d,
-            konst: false,
+            nz: self.nz | o.nz,
         }
     }
 }
@@ -210,15 +222,15 @@ impl<S: Scalar> Neg for Dual<S> {
     #[inline]
     fn neg(self) -> Self {
         let mut d = self.d;
-        if !self.konst {
-            for x in d.iter_mut() {
+        for (j, x) in d.iter_mut().enumerate() {
+            if has(self.nz, j) {
                 *x = -*x;
             }
         }
         Dual {
             v: -self.v,
             d,
-            konst: self.konst,
+            nz: self.nz,
         }
     }
 }
@@ -226,27 +238,24 @@ impl<S: Scalar> Mul for Dual<S> {
     type Output = Self;
     #[inline]
     fn mul(self, o: Self) -> Self {
+        // (ab)' = a' b + a b', each term only where its factor's partial
+        // may be non-zero.
         let v = self.v * o.v;
-        match (self.konst, o.konst) {
-            (true, true) => Dual::konst(v),
-            (false, true) => Dual {
-                v,
-                d: S::mul_right_all(&self.d, &o.v),
-                konst: false,
-            },
-            (true, false) => Dual {
-                v,
-                d: S::mul_left_all(&self.v, &o.d),
-                konst: false,
-            },
-            (false, false) => {
-                let mut d = S::mul_right_all(&self.d, &o.v);
-                let vy = S::mul_left_all(&self.v, &o.d);
-                for (x, y) in d.iter_mut().zip(vy) {
-                    *x = *x + y;
+        let mut d = S::mul_right_all(&self.d, &o.v, self.nz);
+        if o.nz != 0 {
+            let vy = S::mul_left_all(&self.v, &o.d, o.nz);
+            for j in 0..NDUAL {
+                match (has(self.nz, j), has(o.nz, j)) {
+                    (true, true) => d[j] = d[j] + vy[j],
+                    (false, true) => d[j] = vy[j],
+                    _ => {}
                 }
-                Dual { v, d, konst: false }
             }
+        }
+        Dual {
+            v,
+            d,
+            nz: self.nz | o.nz,
         }
     }
 }
@@ -256,39 +265,37 @@ impl<S: Scalar> Div for Dual<S> {
     fn div(self, o: Self) -> Self {
         // (a/b)' = (a' - (a/b) b') / b
         let q = self.v / o.v;
-        match (self.konst, o.konst) {
-            (true, true) => Dual::konst(q),
-            (false, true) => Dual {
-                v: q,
-                d: self.d.map(|x| x / o.v),
-                konst: false,
-            },
-            _ if S::DIV_BY_RECIP => {
-                // Here `q` was `self.v * r`: the same `r` for every part.
-                let r = o.v.recip();
-                let mut d = self.d;
-                for (x, y) in d.iter_mut().zip(S::mul_left_all(&q, &o.d)) {
-                    *x = *x - y;
-                }
-                let d = S::mul_right_all(&d, &r);
-                Dual {
-                    v: q,
-                    d,
-                    konst: false,
+        let nz = self.nz | o.nz;
+        if o.nz == 0 {
+            let mut d = self.d;
+            for (j, x) in d.iter_mut().enumerate() {
+                if has(self.nz, j) {
+                    *x = *x / o.v;
                 }
             }
-            _ => {
-                let mut d = self.d;
-                for (x, y) in d.iter_mut().zip(o.d) {
-                    *x = (*x - q * y) / o.v;
-                }
-                Dual {
-                    v: q,
-                    d,
-                    konst: false,
+            return Dual { v: q, d, nz };
+        }
+        let qy = S::mul_left_all(&q, &o.d, o.nz);
+        let mut d = self.d;
+        for j in 0..NDUAL {
+            match (has(self.nz, j), has(o.nz, j)) {
+                (true, true) => d[j] = d[j] - qy[j],
+                (false, true) => d[j] = -qy[j],
+                _ => {}
+            }
+        }
+        if S::DIV_BY_RECIP {
+            // Here `q` was `self.v * r`: the same `r` for every part.
+            let r = o.v.recip();
+            d = S::mul_right_all(&d, &r, nz);
+        } else {
+            for (j, x) in d.iter_mut().enumerate() {
+                if has(nz, j) {
+                    *x = *x / o.v;
                 }
             }
         }
+        Dual { v: q, d, nz }
     }
 }
 
@@ -321,14 +328,10 @@ impl<S: Scalar> Scalar for Dual<S> {
     #[inline]
     fn scale(self, c: f64) -> Self {
         let k = S::cst(c);
-        if self.konst {
-            return Dual::konst(self.v * k);
-        }
-        let d = S::mul_right_all(&self.d, &k);
         Dual {
             v: self.v * k,
-            d,
-            konst: false,
+            d: S::mul_right_all(&self.d, &k, self.nz),
+            nz: self.nz,
         }
     }
 }

@@ -231,6 +231,8 @@ fn dual_quotient_shares_the_reciprocal() {
             num.d[j] = random_tm(&mut rng, 0.1, 0.1, 0.001);
             den.d[j] = random_tm(&mut rng, -0.1, 0.1, 0.001);
         }
+        // Every partial is live.
+        (num.nz, den.nz) = (0x1ff, 0x1ff);
         let q = num / den;
         let v = num.v / den.v;
         assert_eq!(q.v.c, v.c);
@@ -485,4 +487,48 @@ fn guesses_are_the_models_polynomials() {
         same("orders", &(Guess::of(&a2) * gb), &(a2 * b));
     }
     assert_eq!(compared, 9 * 3 + 20 * 10, "every result compared");
+}
+
+/// The partials a `Dual` marks as structurally zero are exactly zero: the
+/// model's field and Jacobian on sparse duals (what the engine uses) equal
+/// those with every partial live, at sampled states along a flight, and
+/// the sparsity is real (the rotation does not depend on the position).
+#[test]
+fn sparse_partials_skip_only_zeros() {
+    let p = model::Params::default();
+    let leg = model::Leg::new(&p, [0.0, 0.0, 10.0], [30.0, -20.0, 10.0]);
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut skipped = 0;
+    for _ in 0..200 {
+        let t = rng.random_range(0.0..leg.duration + 2.0);
+        let rf = model::reference(&p, &leg, t);
+        let e: [f64; 9] =
+            core::array::from_fn(|i| rng.random_range(-0.5..0.5) * if i < 6 { 1.0 } else { 0.2 });
+        let sparse = model::deviation_field(
+            &p,
+            &rf.map(Dual::konst),
+            &core::array::from_fn(|i| Dual::var(e[i], i)),
+        );
+        let live = |mut d: Dual<f64>| {
+            d.nz = 0x1ff;
+            d
+        };
+        let dense = model::deviation_field(
+            &p,
+            &rf.map(|x| live(Dual::konst(x))),
+            &core::array::from_fn(|i| live(Dual::var(e[i], i))),
+        );
+        for i in 0..9 {
+            assert_eq!(sparse[i].v, dense[i].v);
+            for j in 0..9 {
+                assert_eq!(sparse[i].d[j], dense[i].d[j], "∂F_{i}/∂e_{j} at t = {t}");
+                if sparse[i].nz >> j & 1 == 0 {
+                    assert_eq!(sparse[i].d[j], 0.0);
+                    skipped += 1;
+                }
+            }
+        }
+    }
+    // (34 of the 81 entries of the Jacobian are structurally zero.)
+    assert!(skipped >= 200 * 30, "only {skipped} partials skipped");
 }

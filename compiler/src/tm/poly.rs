@@ -801,27 +801,41 @@ impl<const N: usize> Div for TmN<N> {
 impl<const N: usize> Scalar for TmN<N> {
     /// `a / b` is `a * b.recip()` for a non-constant `b`.
     const DIV_BY_RECIP: bool = true;
-    /// `xs[j] * m` for every `j`, with `m` scanned once.
-    fn mul_right_all<const K: usize>(xs: &[Self; K], m: &Self) -> [Self; K] {
-        let sm = m.scan(xs.iter().any(|x| !zero_r(x.r)));
+    /// `xs[j] * m` for every `j` in `mask`, with `m` scanned once.
+    fn mul_right_all<const K: usize>(xs: &[Self; K], m: &Self, mask: u16) -> [Self; K] {
+        let on = |j: usize| mask >> j & 1 == 1;
+        if (0..K).all(|j| !on(j)) {
+            return *xs;
+        }
+        let sm = m.scan((0..K).any(|j| on(j) && !zero_r(xs[j].r)));
         core::array::from_fn(|j| {
             let x = &xs[j];
-            if x.d != m.d {
-                return *x * *m;
+            if !on(j) {
+                *x
+            } else if x.d != m.d {
+                *x * *m
+            } else {
+                x.mul_scanned(&x.scan(!zero_r(m.r)), m, &sm)
             }
-            x.mul_scanned(&x.scan(!zero_r(m.r)), m, &sm)
         })
     }
 
-    /// `m * ys[j]` for every `j`, with `m` scanned once.
-    fn mul_left_all<const K: usize>(m: &Self, ys: &[Self; K]) -> [Self; K] {
-        let sm = m.scan(ys.iter().any(|y| !zero_r(y.r)));
+    /// `m * ys[j]` for every `j` in `mask`, with `m` scanned once.
+    fn mul_left_all<const K: usize>(m: &Self, ys: &[Self; K], mask: u16) -> [Self; K] {
+        let on = |j: usize| mask >> j & 1 == 1;
+        if (0..K).all(|j| !on(j)) {
+            return *ys;
+        }
+        let sm = m.scan((0..K).any(|j| on(j) && !zero_r(ys[j].r)));
         core::array::from_fn(|j| {
             let y = &ys[j];
-            if y.d != m.d {
-                return *m * *y;
+            if !on(j) {
+                *y
+            } else if y.d != m.d {
+                *m * *y
+            } else {
+                m.mul_scanned(&sm, y, &y.scan(!zero_r(m.r)))
             }
-            m.mul_scanned(&sm, y, &y.scan(!zero_r(m.r)))
         })
     }
     fn cst(x: f64) -> Self {
