@@ -284,17 +284,35 @@ pub fn compile_flights(
         .any(needs_taylor)
         .then(|| opening_for(spec, cfg))
         .flatten();
-    let tubes: Vec<reach::Tube> = canon
-        .par_iter()
-        .zip(first)
-        .map(|(&c, first)| match first {
-            Some(t) if is_final(&t) => t,
-            first => {
-                let t = tube_after(&flight_problem(spec, c), cfg, first, opening.as_ref());
-                tick(c);
-                t
-            }
-        })
+    // The flights still open, most expensive first, handed out one at a
+    // time as workers come free (longest-processing-time first): with
+    // subdivision the short flights cost most (their pieces cannot take
+    // the opening over), without it the long ones (more steps). A build
+    // that ended on one long flight while the other core idled took 2–3 s
+    // more on the 4×4 table at MODEL.md's guard. The tubes do not depend
+    // on the order.
+    let mut open: Vec<usize> = (0..canon.len())
+        .filter(|&k| needs_taylor(&first[k]))
+        .collect();
+    if cfg.split.max_pieces > 1 {
+        // Short first; the hover (the opening itself, taken whole) last.
+        open.sort_by_key(|&k| (canon[k] == [0, 0], canon[k][0].pow(2) + canon[k][1].pow(2)));
+    } else {
+        open.sort_by_key(|&k| core::cmp::Reverse(canon[k][0].pow(2) + canon[k][1].pow(2)));
+    }
+    let done = longest_first(&open, |k| {
+        let prob = flight_problem(spec, canon[k]);
+        let t = tube_after(&prob, cfg, first[k].clone(), opening.as_ref());
+        tick(canon[k]);
+        t
+    });
+    let mut tubes: Vec<Option<reach::Tube>> = first;
+    for (&k, t) in open.iter().zip(done) {
+        tubes[k] = Some(t);
+    }
+    let tubes: Vec<reach::Tube> = tubes
+        .into_iter()
+        .map(|t| t.expect("a final first-order tube or a computed one"))
         .collect();
     let cols = spec.grid.cols as usize;
     all.into_par_iter()
@@ -304,6 +322,39 @@ pub fn compile_flights(
             let k = canon.len() - 1 - (c[0] as usize * cols + c[1] as usize);
             debug_assert_eq!(canon[k], c);
             assemble(spec, cfg, d, mirror, &tubes[k])
+        })
+        .collect()
+}
+
+/// `f(k)` for every `k` of `order`, in parallel, handed out in that order
+/// one at a time as the pool's workers come free; results in `order`'s
+/// order.
+fn longest_first<T: Send>(order: &[usize], f: impl Fn(usize) -> T + Sync) -> Vec<T> {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    use std::sync::Mutex;
+    let next = AtomicUsize::new(0);
+    let slots: Vec<Mutex<Option<T>>> = order.iter().map(|_| Mutex::new(None)).collect();
+    let work = || loop {
+        let i = next.fetch_add(1, Ordering::Relaxed);
+        let Some(&k) = order.get(i) else { break };
+        let t = f(k);
+        if let Ok(mut slot) = slots[i].lock() {
+            *slot = Some(t);
+        }
+    };
+    rayon::scope(|s| {
+        for _ in 1..rayon::current_num_threads().min(order.len()) {
+            s.spawn(|_| work());
+        }
+        work();
+    });
+    slots
+        .into_iter()
+        .map(|m| {
+            m.into_inner()
+                .ok()
+                .flatten()
+                .expect("every index was taken by a worker")
         })
         .collect()
 }
