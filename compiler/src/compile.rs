@@ -287,10 +287,10 @@ pub fn compile_flights(
     // The flights still open, most expensive first, handed out one at a
     // time as workers come free (longest-processing-time first): with
     // subdivision the short flights cost most (their pieces cannot take
-    // the opening over), without it the long ones (more steps). A build
-    // that ended on one long flight while the other core idled took 2–3 s
-    // more on the 4×4 table at MODEL.md's guard. The tubes do not depend
-    // on the order.
+    // the opening over), without it the long ones (more steps). Rayon's
+    // halving of the list in table order left one core idle at the end:
+    // the 4×4 table at MODEL.md's guard took 18.5 s instead of 17.1–17.8 s.
+    // The tubes do not depend on the order.
     let mut open: Vec<usize> = (0..canon.len())
         .filter(|&k| needs_taylor(&first[k]))
         .collect();

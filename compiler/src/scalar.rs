@@ -51,8 +51,7 @@ pub trait Scalar:
     }
     /// `xs[j] * m` for every `j` in `mask` (the others are `xs[j]`): the
     /// same products one by one, but a Taylor model scans the common
-    /// factor once (a `Dual`'s value against each partial derivative: a
-    /// third of the flow's time).
+    /// factor once (a `Dual`'s value against each of its partials).
     #[inline]
     fn mul_right_all<const K: usize>(xs: &[Self; K], m: &Self, mask: u16) -> [Self; K] {
         core::array::from_fn(|j| {
