@@ -113,6 +113,11 @@ enum Cmd {
         json: bool,
     },
     /// Monte Carlo check of the table's tubes against simulated flights.
+    ///
+    /// Each sampled state is compared with its tube box grown by the
+    /// simulation's own rounding, n·ε·(|x|+1) after n RK4 steps (about
+    /// 1e-10 m on an 80 s flight): late in long flights the tube is
+    /// narrower than that. Samples that needed the allowance are counted.
     Verify {
         table: PathBuf,
         /// Initial states per flight (≥ 512 includes all guard-box corners).
@@ -450,6 +455,13 @@ fn run(cli: Cli) -> Result<(), Fail> {
                     r.states_checked,
                     r.violations.len()
                 );
+                if r.within_rounding > 0 {
+                    say!(
+                        "  {} sampled flights left a box by no more than the simulation's own rounding (largest {:.2e}; `shieldc verify --help`)",
+                        r.within_rounding,
+                        r.largest_rounding_excess
+                    );
+                }
                 for v in &r.violations {
                     say!("  {v}");
                 }

@@ -3,6 +3,18 @@
 //! Sampling is evidence, not proof; the proof is the reach engine. This
 //! catches a table that does not match the model (wrong spec, corrupted
 //! archive, an engine bug).
+//!
+//! The simulation rounds too: RK4 updates the absolute state once per
+//! step, each time with an error of about an ulp of it, so after `n` steps
+//! a sampled state is only known to about `n ε (|x| + 1)`. Late in a long
+//! flight the tube can be narrower than that (the loop has contracted the
+//! set to nearly a point): on a 150 m leg at 81.8 s the tube's `z` is 10 m
+//! ± 1e-13 m, while the sampled `z` is off by 4.2e-13 m, 8.5e-13 m,
+//! 1.7e-12 m and 3.5e-12 m with 1, 2, 4 and 8 times as many steps —
+//! growing with the step count, so rounding, not the tube. A sample is
+//! therefore compared with the box grown by [`rounding_allowance`] (about
+//! 1e-10 m there; the boxes are 1e-3–1 m wide while anything moves), and
+//! the samples that needed it are counted and reported.
 
 use crate::archive::ArchivedBox;
 use crate::model::{self, Leg, Params};
@@ -18,6 +30,16 @@ pub struct VerifyReport {
     pub samples: usize,
     pub states_checked: u64,
     pub violations: Vec<String>,
+    /// Sampled flights that left a box by no more than the simulation's
+    /// own rounding ([`rounding_allowance`]), and the largest such excess.
+    pub within_rounding: u64,
+    pub largest_rounding_excess: f64,
+}
+
+/// What `n` RK4 steps may have rounded a state component `x` by: `n ε
+/// (|x| + 1)` (module doc).
+pub fn rounding_allowance(n: usize, x: f64) -> f64 {
+    n as f64 * f64::EPSILON * (x.abs() + 1.0)
 }
 
 /// Checks every verified flight with `samples` random initial states of
@@ -39,7 +61,7 @@ pub fn run(
         .enumerate()
         .filter(|(_, f)| f.verified())
         .collect();
-    let results: Vec<(u64, Vec<String>)> = flights
+    let results: Vec<(u64, Vec<String>, u64, f64)> = flights
         .par_iter()
         .map(|(i, f)| {
             let (dr, dc) = f.d();
@@ -49,25 +71,32 @@ pub fn run(
                 ChaCha8Rng::seed_from_u64(seed ^ (*i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
             let mut states = 0u64;
             let mut bad = Vec::new();
+            let (mut near, mut excess) = (0u64, 0.0f64);
             for k in 0..samples {
                 // Corners only when there are enough samples to take them all.
                 let kk = if samples >= 512 { k } else { 512 + k };
                 let x0 = crate::compile::guard_sample(&g, alt, kk, &mut rng);
-                let (n, e) = check_one(&p, &leg, f, boxes, x0, &g, spec.drone.radius, l);
+                let (n, e, ex) = check_one(&p, &leg, f, boxes, x0, &g, spec.drone.radius, l);
                 states += n;
+                if ex > 0.0 {
+                    near += 1;
+                    excess = excess.max(ex);
+                }
                 if let Some(e) = e {
                     if bad.len() < 5 {
                         bad.push(format!("flight ({dr:+}, {dc:+}): {e}"));
                     }
                 }
             }
-            (states, bad)
+            (states, bad, near, excess)
         })
         .collect();
     VerifyReport {
         flights_checked: flights.len(),
         samples,
         states_checked: results.iter().map(|r| r.0).sum(),
+        within_rounding: results.iter().map(|r| r.2).sum(),
+        largest_rounding_excess: results.iter().map(|r| r.3).fold(0.0, f64::max),
         violations: results.into_iter().flat_map(|r| r.1).collect(),
     }
 }
@@ -82,11 +111,12 @@ fn check_one(
     g: &[f64; 9],
     radius: f64,
     l: f64,
-) -> (u64, Option<String>) {
+) -> (u64, Option<String>, f64) {
     let t_end = f.t_end();
     let n = (t_end / 2e-3).ceil() as usize;
     let mut count = 0u64;
     let mut err = None;
+    let mut excess = 0.0f64;
     let mut bi = 0usize;
     let mut wi = 0u32;
     let windows: Vec<_> = f.windows().collect();
@@ -99,12 +129,20 @@ fn check_one(
             bi += 1;
         }
         let b = &boxes[bi];
-        if let Some(i) = (0..9).find(|&i| !(b.lo[i] <= x[i] && x[i] <= b.hi[i])) {
-            err = Some(format!(
-                "t={t:.3}: state[{i}]={:.6} outside [{:.6}, {:.6}]",
-                x[i], b.lo[i], b.hi[i]
-            ));
-            return;
+        for i in 0..9 {
+            let out = (b.lo[i] - x[i]).max(x[i] - b.hi[i]);
+            // (`!(out <= 0)`: NaN is outside.)
+            if !(out <= 0.0) {
+                if out <= rounding_allowance(n, x[i]) {
+                    excess = excess.max(out);
+                } else {
+                    err = Some(format!(
+                        "t={t:.3}: state[{i}]={:.6} outside [{:.6}, {:.6}] by {out:.3e}",
+                        x[i], b.lo[i], b.hi[i]
+                    ));
+                    return;
+                }
+            }
         }
         while (wi as usize) + 1 < windows.len() && windows[wi as usize].t1() < t {
             wi += 1;
@@ -139,5 +177,5 @@ fn check_one(
             err = Some(format!("final state[{i}] = {:.6} outside Grd(d)", fin[i]));
         }
     }
-    (count, err)
+    (count, err, excess)
 }
