@@ -129,16 +129,16 @@ fn check_one(
             bi += 1;
         }
         let b = &boxes[bi];
-        for i in 0..9 {
-            let out = (b.lo[i] - x[i]).max(x[i] - b.hi[i]);
-            // (`!(out <= 0)`: NaN is outside.)
-            if !(out <= 0.0) {
-                if out <= rounding_allowance(n, x[i]) {
+        for (i, &xi) in x.iter().enumerate() {
+            let out = (b.lo[i] - xi).max(xi - b.hi[i]);
+            // (A NaN state is outside.)
+            if out > 0.0 || xi.is_nan() {
+                if out <= rounding_allowance(n, xi) {
                     excess = excess.max(out);
                 } else {
                     err = Some(format!(
-                        "t={t:.3}: state[{i}]={:.6} outside [{:.6}, {:.6}] by {out:.3e}",
-                        x[i], b.lo[i], b.hi[i]
+                        "t={t:.3}: state[{i}]={xi:.6} outside [{:.6}, {:.6}] by {out:.3e}",
+                        b.lo[i], b.hi[i]
                     ));
                     return;
                 }
