@@ -210,31 +210,25 @@ fn reference_tm_remembered(p: &Params, leg: &Leg, t0: f64, h: f64) -> RefPoint<T
         }
     }
     let rf = reference_tm(p, leg, t0, h);
-    let compact = rf.map(|t| TauTm::of(&t));
-    let fields = [
-        compact.pos,
-        compact.vel,
-        compact.acc,
-        compact.jerk,
-        compact.omega_ff,
-    ];
-    let all = fields.iter().flatten().all(Option::is_some)
-        && [
-            compact.gamma_ff,
-            compact.phi_d,
-            compact.theta_d,
-            compact.dphi_d,
-            compact.dtheta_d,
-        ]
-        .iter()
-        .all(Option::is_some);
-    if all {
+    // (Cached only if every model is one in τ alone, as they are.)
+    let all = std::cell::Cell::new(true);
+    let compact = rf.map(|t| {
+        TauTm::of(&t).unwrap_or_else(|| {
+            all.set(false);
+            TauTm {
+                c: [0.0; poly::KT + 1],
+                r: Iv::point(0.0),
+                d: 0,
+            }
+        })
+    });
+    if all.get() {
         if let Ok(mut cache) = CACHE.lock() {
             let c = cache.get_or_insert_with(RefCache::new);
             if c.len() >= REF_CACHE_MAX {
                 c.clear();
             }
-            c.insert(key, (*p, compact.map(|t| t.expect("checked"))));
+            c.insert(key, (*p, compact));
         }
     }
     rf

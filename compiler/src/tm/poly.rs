@@ -915,19 +915,13 @@ impl<const N: usize> Guess<N> {
     }
 }
 
+// Sums, negation and scaling cost little next to products: the model's
+// own operations, remainder then dropped (the same coefficients).
 impl<const N: usize> Add for Guess<N> {
     type Output = Self;
     #[inline]
     fn add(self, o: Self) -> Self {
-        if self.0.d != o.0.d {
-            let d = self.0.d.min(o.0.d) as usize;
-            return self.truncated(d) + o.truncated(d);
-        }
-        let mut out = self;
-        for i in 0..nm(self.0.d) * (KT + 1) {
-            out.0.c[i] += o.0.c[i];
-        }
-        out
+        Guess::of(&(self.0 + o.0))
     }
 }
 
@@ -935,7 +929,7 @@ impl<const N: usize> Sub for Guess<N> {
     type Output = Self;
     #[inline]
     fn sub(self, o: Self) -> Self {
-        self + (-o)
+        Guess::of(&(self.0 - o.0))
     }
 }
 
@@ -943,11 +937,7 @@ impl<const N: usize> Neg for Guess<N> {
     type Output = Self;
     #[inline]
     fn neg(self) -> Self {
-        let mut out = self;
-        for x in out.0.c[..nm(self.0.d) * (KT + 1)].iter_mut() {
-            *x = -*x;
-        }
-        out
+        Guess::of(&-self.0)
     }
 }
 
@@ -1000,11 +990,7 @@ impl<const N: usize> Scalar for Guess<N> {
         self.compose(atan_coef)
     }
     fn scale(self, c: f64) -> Self {
-        let mut out = self;
-        for x in out.0.c[..nm(self.0.d) * (KT + 1)].iter_mut() {
-            *x *= c;
-        }
-        out
+        Guess::of(&self.0.scale_exact_err(c))
     }
 }
 
