@@ -201,13 +201,16 @@ pub struct Trig<S> {
 
 impl<S: Scalar> Trig<S> {
     pub fn of(att: [S; 3]) -> Trig<S> {
+        let (sphi, cphi) = att[0].sin_cos();
+        let (sth, cth) = att[1].sin_cos();
+        let (spsi, cpsi) = att[2].sin_cos();
         Trig {
-            sphi: att[0].sin(),
-            cphi: att[0].cos(),
-            sth: att[1].sin(),
-            cth: att[1].cos(),
-            spsi: att[2].sin(),
-            cpsi: att[2].cos(),
+            sphi,
+            cphi,
+            sth,
+            cth,
+            spsi,
+            cpsi,
         }
     }
 }
@@ -232,14 +235,18 @@ pub fn controller<S: Scalar>(
         spsi,
         cpsi,
     } = *tr;
+    // Products cost most on Taylor models (the reach engine evaluates this
+    // on them three ways per step): each is written once.
+    let cphi_sth = cphi * sth;
     let b3 = [
-        cphi * sth * cpsi + sphi * spsi,
-        cphi * sth * spsi - sphi * cpsi,
+        cphi_sth * cpsi + sphi * spsi,
+        cphi_sth * spsi - sphi * cpsi,
         cphi * cth,
     ];
-    let dot = |a: [S; 3], b: [S; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
-    let gamma =
-        rf.gamma_ff + (dot(b3, e_r).scale(p.kp_z) + dot(b3, e_v).scale(p.kd_z)).scale(p.mass);
+    // MODEL.md's `kp_z <b3, e_r> + kd_z <b3, e_v>` as one inner product
+    // (it is linear in its second argument).
+    let e_z: [S; 3] = core::array::from_fn(|i| e_r[i].scale(p.kp_z) + e_v[i].scale(p.kd_z));
+    let gamma = rf.gamma_ff + (b3[0] * e_z[0] + b3[1] * e_z[1] + b3[2] * e_z[2]).scale(p.mass);
     let phi_c = rf.phi_d - (e_r[1].scale(p.kp_xy) + e_v[1].scale(p.kd_xy)) / S::cst(G);
     let theta_c = rf.theta_d + (e_r[0].scale(p.kp_xy) + e_v[0].scale(p.kd_xy)) / S::cst(G);
     let omega = [
@@ -265,12 +272,11 @@ pub fn plant<S: Scalar>(
         g_over_m * b3[2] - S::cst(G),
     ];
     let (sphi, cphi, sth, cth) = (tr.sphi, tr.cphi, tr.sth, tr.cth);
-    let tth = sth / cth;
-    let rates = [
-        omega[0] + sphi * tth * omega[1] + cphi * tth * omega[2],
-        cphi * omega[1] - sphi * omega[2],
-        (sphi * omega[1] + cphi * omega[2]) / cth,
-    ];
+    // `W omega` with its common factor: rows 1 and 3 of `W` are `tan theta`
+    // and `1 / cos theta` times `[0, sin phi, cos phi]`, so one quotient
+    // serves both (and no `tan theta` is formed).
+    let w = (sphi * omega[1] + cphi * omega[2]) / cth;
+    let rates = [omega[0] + sth * w, cphi * omega[1] - sphi * omega[2], w];
     (acc, rates)
 }
 

@@ -38,6 +38,13 @@ pub trait Scalar:
     }
     fn sin(self) -> Self;
     fn cos(self) -> Self;
+    /// `(self.sin(), self.cos())`, with identical results: a Taylor model
+    /// composes both from the same powers of its non-constant part, a
+    /// `Dual` evaluates its value's pair once for both.
+    #[inline]
+    fn sin_cos(self) -> (Self, Self) {
+        (self.sin(), self.cos())
+    }
     fn sqrt(self) -> Self;
     fn atan(self) -> Self;
     #[inline]
@@ -310,6 +317,11 @@ impl<S: Scalar> Scalar for Dual<S> {
     #[inline]
     fn cos(self) -> Self {
         self.chain(self.v.cos(), -self.v.sin())
+    }
+    #[inline]
+    fn sin_cos(self) -> (Self, Self) {
+        let (s, c) = self.v.sin_cos();
+        (self.chain(s, c), self.chain(c, -s))
     }
     #[inline]
     fn sqrt(self) -> Self {

@@ -312,13 +312,15 @@ fn split_tubes_contain_sampled_flights() {
     assert_eq!(bad, 0, "{bad} of {n} samples leave the tube");
     // Reframed at 0.5 s (the default): the pieces' union, with its mirror
     // image, restarted in the frame of the linearised flow. From 4 pieces
-    // of the half box it verifies at once; from the half box alone the
-    // framed set fails and is cut in frame coordinates, and those pieces
-    // merge again (in a box hull) later.
-    for (initial, whole_at_once, seed) in [(8, true, 303), (2, false, 304)] {
+    // of the half box it verifies at once; from the half box alone,
+    // reframed earlier (0.4 s: from the half box at 0.5 s it now verifies
+    // at once too), the framed set fails and is cut in frame coordinates,
+    // and those pieces merge again later.
+    for (initial, reframe, whole_at_once, seed) in [(8, 0.5, true, 303), (2, 0.4, false, 304)] {
         let framed = SplitConfig {
             max_pieces: 64,
             initial_pieces: initial,
+            reframe_at: Some(reframe),
             ..SplitConfig::default()
         };
         let (tube, st) = split::tube(&prob, &cfg, &framed);

@@ -542,19 +542,34 @@ impl<const N: usize> TmN<N> {
     /// (Taylor's theorem with the Lagrange remainder, pointwise, `ζ` in
     /// [`Self::lagrange_range`]).
     fn compose(&self, coef: impl Fn(usize, Iv) -> Iv) -> Self {
-        let n = self.d as usize;
-        let x0 = Iv::point(self.c[0]);
+        self.compose_on(&self.powers(), coef)
+    }
+
+    /// `δ = self − x₀` and its powers `δ^k` (`pw[k − 1]`, `k ≤ d`), with
+    /// `range(δ)`: what [`Self::compose_on`] needs of `self`, shared by
+    /// the compositions of one argument (`sin_cos`).
+    fn powers(&self) -> ([Self; DEG], Iv) {
         let (_, d) = self.split_const();
         let dr = d.range();
+        let mut pw = [d; DEG];
+        for k in 1..self.d as usize {
+            pw[k] = pw[k - 1] * d;
+        }
+        (pw, dr)
+    }
+
+    /// [`Self::compose`] given `self`'s [`Self::powers`].
+    fn compose_on(&self, (pw, dr): &([Self; DEG], Iv), coef: impl Fn(usize, Iv) -> Iv) -> Self {
+        let n = self.d as usize;
+        let dr = *dr;
+        let x0 = Iv::point(self.c[0]);
         let f1 = coef(1, x0);
-        let mut out = d.scale_exact_err(f1.mid());
+        let mut out = pw[0].scale_exact_err(f1.mid());
         let f0 = coef(0, x0);
-        let mut dk = d;
         let mut rad_terms = Iv::sym(f0.rad()) + Iv::sym(f1.rad()) * dr;
         for k in 2..=n {
             let fk = coef(k, x0);
-            dk = dk * d;
-            out = out + dk.scale_exact_err(fk.mid());
+            out = out + pw[k - 1].scale_exact_err(fk.mid());
             rad_terms = rad_terms + Iv::sym(fk.rad()) * ipow(dr, k);
         }
         // f0 + ... : c[0] of the sum is 0 (δ has no constant term, and
@@ -850,6 +865,13 @@ impl<const N: usize> Scalar for TmN<N> {
     fn cos(self) -> Self {
         self.compose(cos_coef)
     }
+    fn sin_cos(self) -> (Self, Self) {
+        let pw = self.powers();
+        (
+            self.compose_on(&pw, sin_coef),
+            self.compose_on(&pw, cos_coef),
+        )
+    }
     fn sqrt(self) -> Self {
         let x = self.lagrange_range();
         if !(x.lo > 0.0) || !self.is_finite() {
@@ -900,15 +922,26 @@ impl<const N: usize> Guess<N> {
 
     /// The coefficients of [`TmN::compose`].
     fn compose(&self, coef: impl Fn(usize, Iv) -> Iv) -> Self {
-        let n = self.0.d as usize;
-        let x0 = Iv::point(self.0.c[0]);
+        self.compose_on(&self.powers(), coef)
+    }
+
+    /// As [`TmN::powers`] (without the range).
+    fn powers(&self) -> [Self; DEG] {
         let mut d = *self;
         d.0.c[0] = 0.0;
-        let mut out = d.scale(coef(1, x0).mid());
-        let mut dk = d;
+        let mut pw = [d; DEG];
+        for k in 1..self.0.d as usize {
+            pw[k] = pw[k - 1] * d;
+        }
+        pw
+    }
+
+    fn compose_on(&self, pw: &[Self; DEG], coef: impl Fn(usize, Iv) -> Iv) -> Self {
+        let n = self.0.d as usize;
+        let x0 = Iv::point(self.0.c[0]);
+        let mut out = pw[0].scale(coef(1, x0).mid());
         for k in 2..=n {
-            dk = dk * d;
-            out = out + dk.scale(coef(k, x0).mid());
+            out = out + pw[k - 1].scale(coef(k, x0).mid());
         }
         out.0.c[0] = coef(0, x0).mid();
         out
@@ -982,6 +1015,13 @@ impl<const N: usize> Scalar for Guess<N> {
     }
     fn cos(self) -> Self {
         self.compose(cos_coef)
+    }
+    fn sin_cos(self) -> (Self, Self) {
+        let pw = self.powers();
+        (
+            self.compose_on(&pw, sin_coef),
+            self.compose_on(&pw, cos_coef),
+        )
     }
     fn sqrt(self) -> Self {
         self.compose(sqrt_coef)
