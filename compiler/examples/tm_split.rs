@@ -77,7 +77,7 @@ fn main() {
         .and_then(|_| shieldc::opening::Opening::compute(&problem([0, 0]), &tm_cfg, &cfg));
     if cfg.share_opening.is_some() {
         println!(
-            "opening: {} time={:.1}s",
+            "opening: {} time={:.2}s",
             if opening.is_some() {
                 "computed"
             } else {
@@ -102,7 +102,7 @@ fn run(
     let t0 = std::time::Instant::now();
     let (tube, st) = shieldc::split::tube_opened(prob, tm_cfg, cfg, opening);
     println!(
-        "{} {} {:?} t*={:.3} steps={} max_hw_xy={:.3} pieces={}x{} runs={} groups_merged={} merged_at={:?} reframed_at={:?} handoffs={} at {:?} opening={:?} time={:.1}s",
+        "{} {} {:?} t*={:.3} steps={} max_hw_xy={:.3} pieces={}x{} runs={} groups_merged={} merged_at={:?} reframed_at={:?} handoffs={} at {:?} opening={:?} time={:.2}s",
         d[0],
         d[1],
         tube.status,

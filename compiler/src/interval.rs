@@ -317,6 +317,21 @@ impl Mul for Iv {
     }
 }
 
+// The by-reference right operand `Scalar` asks for (an `Iv` is two doubles:
+// it is simply copied).
+macro_rules! by_ref_rhs {
+    ($($tr:ident $f:ident),*) => {$(
+        impl core::ops::$tr<&Iv> for Iv {
+            type Output = Iv;
+            #[inline]
+            fn $f(self, o: &Iv) -> Iv {
+                core::ops::$tr::$f(self, *o)
+            }
+        }
+    )*};
+}
+by_ref_rhs!(Add add, Sub sub, Mul mul, Div div);
+
 impl Div for Iv {
     type Output = Iv;
     #[inline]

@@ -3,6 +3,10 @@
 //! Data flows spec → [`model`] → [`reach`] (sound tubes) → [`footprint`]
 //! (cells per time window) → table. See `docs/ARCHITECTURE.md`.
 
+// `a * &b` with `b: Copy` is deliberate: a Taylor model is kilobytes, and
+// by value every use copies it (`scalar::Scalar`).
+#![allow(clippy::op_ref)]
+
 pub mod archive;
 pub mod bench;
 pub mod bench_reach;

@@ -200,7 +200,7 @@ pub struct Trig<S> {
 }
 
 impl<S: Scalar> Trig<S> {
-    pub fn of(att: [S; 3]) -> Trig<S> {
+    pub fn of(att: &[S; 3]) -> Trig<S> {
         let (sphi, cphi) = att[0].sin_cos();
         let (sth, cth) = att[1].sin_cos();
         let (spsi, cpsi) = att[2].sin_cos();
@@ -222,11 +222,14 @@ impl<S: Scalar> Trig<S> {
 pub fn controller<S: Scalar>(
     p: &Params,
     rf: &RefPoint<S>,
-    e_r: [S; 3],
-    e_v: [S; 3],
-    att: [S; 3],
+    e_r: &[S; 3],
+    e_v: &[S; 3],
+    att: &[S; 3],
     tr: &Trig<S>,
 ) -> (S, [S; 3], [S; 3]) {
+    // Products cost most on Taylor models (the reach engine evaluates this
+    // on them three ways per step): each is written once, and operands
+    // used again are passed by reference (`Scalar`).
     let Trig {
         sphi,
         cphi,
@@ -234,24 +237,24 @@ pub fn controller<S: Scalar>(
         cth,
         spsi,
         cpsi,
-    } = *tr;
-    // Products cost most on Taylor models (the reach engine evaluates this
-    // on them three ways per step): each is written once.
-    let cphi_sth = cphi * sth;
+    } = tr;
+    let cphi_sth = *cphi * sth;
     let b3 = [
-        cphi_sth * cpsi + sphi * spsi,
-        cphi_sth * spsi - sphi * cpsi,
-        cphi * cth,
+        cphi_sth * cpsi + *sphi * spsi,
+        cphi_sth * spsi - *sphi * cpsi,
+        *cphi * cth,
     ];
     // MODEL.md's `kp_z <b3, e_r> + kd_z <b3, e_v>` as one inner product
     // (it is linear in its second argument).
     let e_z: [S; 3] = core::array::from_fn(|i| e_r[i].scale(p.kp_z) + e_v[i].scale(p.kd_z));
-    let gamma = rf.gamma_ff + (b3[0] * e_z[0] + b3[1] * e_z[1] + b3[2] * e_z[2]).scale(p.mass);
-    let phi_c = rf.phi_d - (e_r[1].scale(p.kp_xy) + e_v[1].scale(p.kd_xy)) / S::cst(G);
-    let theta_c = rf.theta_d + (e_r[0].scale(p.kp_xy) + e_v[0].scale(p.kd_xy)) / S::cst(G);
+    let dot = b3[0] * &e_z[0] + b3[1] * &e_z[1] + b3[2] * &e_z[2];
+    let gamma = rf.gamma_ff + dot.scale(p.mass);
+    let g = S::cst(G);
+    let phi_c = rf.phi_d - (e_r[1].scale(p.kp_xy) + e_v[1].scale(p.kd_xy)) / &g;
+    let theta_c = rf.theta_d + (e_r[0].scale(p.kp_xy) + e_v[0].scale(p.kd_xy)) / &g;
     let omega = [
-        rf.omega_ff[0] + (phi_c - att[0]).scale(p.k_att),
-        rf.omega_ff[1] + (theta_c - att[1]).scale(p.k_att),
+        rf.omega_ff[0] + (phi_c - &att[0]).scale(p.k_att),
+        rf.omega_ff[1] + (theta_c - &att[1]).scale(p.k_att),
         rf.omega_ff[2] + (-att[2]).scale(p.k_att),
     ];
     (gamma, omega, b3)
@@ -261,22 +264,32 @@ pub fn controller<S: Scalar>(
 pub fn plant<S: Scalar>(
     p: &Params,
     tr: &Trig<S>,
-    gamma: S,
-    omega: [S; 3],
-    b3: [S; 3],
+    gamma: &S,
+    omega: &[S; 3],
+    b3: &[S; 3],
 ) -> ([S; 3], [S; 3]) {
-    let g_over_m = gamma / S::cst(p.mass);
+    let g_over_m = *gamma / S::cst(p.mass);
     let acc = [
-        g_over_m * b3[0],
-        g_over_m * b3[1],
-        g_over_m * b3[2] - S::cst(G),
+        g_over_m * &b3[0],
+        g_over_m * &b3[1],
+        g_over_m * &b3[2] - S::cst(G),
     ];
-    let (sphi, cphi, sth, cth) = (tr.sphi, tr.cphi, tr.sth, tr.cth);
+    let Trig {
+        sphi,
+        cphi,
+        sth,
+        cth,
+        ..
+    } = tr;
     // `W omega` with its common factor: rows 1 and 3 of `W` are `tan theta`
     // and `1 / cos theta` times `[0, sin phi, cos phi]`, so one quotient
     // serves both (and no `tan theta` is formed).
-    let w = (sphi * omega[1] + cphi * omega[2]) / cth;
-    let rates = [omega[0] + sth * w, cphi * omega[1] - sphi * omega[2], w];
+    let w = (*sphi * &omega[1] + *cphi * &omega[2]) / cth;
+    let rates = [
+        omega[0] + *sth * &w,
+        *cphi * &omega[1] - *sphi * &omega[2],
+        w,
+    ];
     (acc, rates)
 }
 
@@ -285,9 +298,9 @@ pub fn closed_loop<S: Scalar>(p: &Params, rf: &RefPoint<S>, x: &[S; 9]) -> [S; 9
     let e_r = [rf.pos[0] - x[0], rf.pos[1] - x[1], rf.pos[2] - x[2]];
     let e_v = [rf.vel[0] - x[3], rf.vel[1] - x[4], rf.vel[2] - x[5]];
     let att = [x[6], x[7], x[8]];
-    let tr = Trig::of(att);
-    let (gamma, omega, b3) = controller(p, rf, e_r, e_v, att, &tr);
-    let (acc, rates) = plant(p, &tr, gamma, omega, b3);
+    let tr = Trig::of(&att);
+    let (gamma, omega, b3) = controller(p, rf, &e_r, &e_v, &att, &tr);
+    let (acc, rates) = plant(p, &tr, &gamma, &omega, &b3);
     [
         x[3], x[4], x[5], acc[0], acc[1], acc[2], rates[0], rates[1], rates[2],
     ]
@@ -299,20 +312,22 @@ pub fn closed_loop<S: Scalar>(p: &Params, rf: &RefPoint<S>, x: &[S; 9]) -> [S; 9
 pub fn deviation_field<S: Scalar>(p: &Params, rf: &RefPoint<S>, e: &[S; 9]) -> [S; 9] {
     let e_r = [-e[0], -e[1], -e[2]];
     let e_v = [-e[3], -e[4], -e[5]];
-    let att = [rf.phi_d + e[6], rf.theta_d + e[7], e[8]];
-    let tr = Trig::of(att);
-    let (gamma, omega, b3) = controller(p, rf, e_r, e_v, att, &tr);
-    let (acc, rates) = plant(p, &tr, gamma, omega, b3);
+    let att = [rf.phi_d + &e[6], rf.theta_d + &e[7], e[8]];
+    let tr = Trig::of(&att);
+    let (gamma, omega, b3) = controller(p, rf, &e_r, &e_v, &att, &tr);
+    let (acc, rates) = plant(p, &tr, &gamma, &omega, &b3);
+    let [a0, a1, a2] = acc;
+    let [r0, r1, r2] = rates;
     [
         e[3],
         e[4],
         e[5],
-        acc[0] - rf.acc[0],
-        acc[1] - rf.acc[1],
-        acc[2] - rf.acc[2],
-        rates[0] - rf.dphi_d,
-        rates[1] - rf.dtheta_d,
-        rates[2],
+        a0 - &rf.acc[0],
+        a1 - &rf.acc[1],
+        a2 - &rf.acc[2],
+        r0 - &rf.dphi_d,
+        r1 - &rf.dtheta_d,
+        r2,
     ]
 }
 
@@ -344,7 +359,7 @@ pub fn inputs(p: &Params, leg: &Leg, t: f64, x: &[f64; 9]) -> (f64, [f64; 3]) {
     let e_r = [rf.pos[0] - x[0], rf.pos[1] - x[1], rf.pos[2] - x[2]];
     let e_v = [rf.vel[0] - x[3], rf.vel[1] - x[4], rf.vel[2] - x[5]];
     let att = [x[6], x[7], x[8]];
-    let (gamma, omega, _) = controller(p, &rf, e_r, e_v, att, &Trig::of(att));
+    let (gamma, omega, _) = controller(p, &rf, &e_r, &e_v, &att, &Trig::of(&att));
     (gamma, omega)
 }
 

@@ -15,6 +15,11 @@
 use crate::interval::Iv;
 use core::ops::{Add, Div, Mul, Neg, Sub};
 
+/// The right operand may also be given by reference (`a * &b`): a Taylor
+/// model is 2–7 KB and a `Dual` of them ten times that, so the model's hot
+/// code passes the operands it reuses by reference, and an operation on a
+/// temporary left operand can work in its storage, instead of copying both
+/// operands into every call.
 pub trait Scalar:
     Copy
     + core::fmt::Debug
@@ -23,6 +28,10 @@ pub trait Scalar:
     + Mul<Output = Self>
     + Div<Output = Self>
     + Neg<Output = Self>
+    + for<'a> Add<&'a Self, Output = Self>
+    + for<'a> Sub<&'a Self, Output = Self>
+    + for<'a> Mul<&'a Self, Output = Self>
+    + for<'a> Div<&'a Self, Output = Self>
 {
     /// Division by a non-constant `b` is multiplication by a reciprocal
     /// computed from `b` alone (Taylor models: `a / b = a · (1/b)`). The
@@ -42,7 +51,7 @@ pub trait Scalar:
     /// composes both from the same powers of its non-constant part, a
     /// `Dual` evaluates its value's pair once for both.
     #[inline]
-    fn sin_cos(self) -> (Self, Self) {
+    fn sin_cos(&self) -> (Self, Self) {
         (self.sin(), self.cos())
     }
     fn sqrt(self) -> Self;
@@ -185,125 +194,131 @@ impl<S: Scalar> Dual<S> {
     }
 }
 
-impl<S: Scalar> Add for Dual<S> {
+impl<S: Scalar> Add<&Dual<S>> for Dual<S> {
     type Output = Self;
     #[inline]
-    fn add(self, o: Self) -> Self {
-        let mut d = self.d;
+    fn add(mut self, o: &Self) -> Self {
         for j in 0..NDUAL {
             match (has(self.nz, j), has(o.nz, j)) {
-                (true, true) => d[j] = d[j] + o.d[j],
-                (false, true) => d[j] = o.d[j],
+                (true, true) => self.d[j] = self.d[j] + &o.d[j],
+                (false, true) => self.d[j] = o.d[j],
                 _ => {}
             }
         }
-        Dual {
-            v: self.v + o.v,
-            d,
-            nz: self.nz | o.nz,
-        }
+        self.v = self.v + &o.v;
+        self.nz |= o.nz;
+        self
     }
 }
-impl<S: Scalar> Sub for Dual<S> {
+impl<S: Scalar> Sub<&Dual<S>> for Dual<S> {
     type Output = Self;
     #[inline]
-    fn sub(self, o: Self) -> Self {
-        let mut d = self.d;
+    fn sub(mut self, o: &Self) -> Self {
         for j in 0..NDUAL {
             match (has(self.nz, j), has(o.nz, j)) {
-                (true, true) => d[j] = d[j] - o.d[j],
-                (false, true) => d[j] = -o.d[j],
+                (true, true) => self.d[j] = self.d[j] - &o.d[j],
+                (false, true) => self.d[j] = -o.d[j],
                 _ => {}
             }
         }
-        Dual {
-            v: self.v - o.v,
-            d,
-            nz: self.nz | o.nz,
-        }
+        self.v = self.v - &o.v;
+        self.nz |= o.nz;
+        self
     }
 }
 impl<S: Scalar> Neg for Dual<S> {
     type Output = Self;
     #[inline]
-    fn neg(self) -> Self {
-        let mut d = self.d;
-        for (j, x) in d.iter_mut().enumerate() {
+    fn neg(mut self) -> Self {
+        for (j, x) in self.d.iter_mut().enumerate() {
             if has(self.nz, j) {
                 *x = -*x;
             }
         }
-        Dual {
-            v: -self.v,
-            d,
-            nz: self.nz,
-        }
+        self.v = -self.v;
+        self
     }
 }
-impl<S: Scalar> Mul for Dual<S> {
+impl<S: Scalar> Mul<&Dual<S>> for Dual<S> {
     type Output = Self;
     #[inline]
-    fn mul(self, o: Self) -> Self {
+    fn mul(self, o: &Self) -> Self {
         // (ab)' = a' b + a b', each term only where its factor's partial
         // may be non-zero.
-        let v = self.v * o.v;
         let mut d = S::mul_right_all(&self.d, &o.v, self.nz);
         if o.nz != 0 {
             let vy = S::mul_left_all(&self.v, &o.d, o.nz);
             for j in 0..NDUAL {
                 match (has(self.nz, j), has(o.nz, j)) {
-                    (true, true) => d[j] = d[j] + vy[j],
+                    (true, true) => d[j] = d[j] + &vy[j],
                     (false, true) => d[j] = vy[j],
                     _ => {}
                 }
             }
         }
         Dual {
-            v,
+            v: self.v * &o.v,
             d,
             nz: self.nz | o.nz,
         }
     }
 }
-impl<S: Scalar> Div for Dual<S> {
+impl<S: Scalar> Div<&Dual<S>> for Dual<S> {
     type Output = Self;
     #[inline]
-    fn div(self, o: Self) -> Self {
+    fn div(mut self, o: &Self) -> Self {
         // (a/b)' = (a' - (a/b) b') / b
-        let q = self.v / o.v;
+        let q = self.v / &o.v;
         let nz = self.nz | o.nz;
         if o.nz == 0 {
-            let mut d = self.d;
-            for (j, x) in d.iter_mut().enumerate() {
+            for (j, x) in self.d.iter_mut().enumerate() {
                 if has(self.nz, j) {
-                    *x = *x / o.v;
+                    *x = *x / &o.v;
                 }
             }
-            return Dual { v: q, d, nz };
+            self.v = q;
+            return self;
         }
         let qy = S::mul_left_all(&q, &o.d, o.nz);
-        let mut d = self.d;
         for j in 0..NDUAL {
             match (has(self.nz, j), has(o.nz, j)) {
-                (true, true) => d[j] = d[j] - qy[j],
-                (false, true) => d[j] = -qy[j],
+                (true, true) => self.d[j] = self.d[j] - &qy[j],
+                (false, true) => self.d[j] = -qy[j],
                 _ => {}
             }
         }
         if S::DIV_BY_RECIP {
             // Here `q` was `self.v * r`: the same `r` for every part.
             let r = o.v.recip();
-            d = S::mul_right_all(&d, &r, nz);
+            self.d = S::mul_right_all(&self.d, &r, nz);
         } else {
-            for (j, x) in d.iter_mut().enumerate() {
+            for (j, x) in self.d.iter_mut().enumerate() {
                 if has(nz, j) {
-                    *x = *x / o.v;
+                    *x = *x / &o.v;
                 }
             }
         }
-        Dual { v: q, d, nz }
+        Dual {
+            v: q,
+            d: self.d,
+            nz,
+        }
     }
 }
+
+// By value: the same operations.
+macro_rules! dual_by_value {
+    ($($tr:ident $f:ident),*) => {$(
+        impl<S: Scalar> $tr for Dual<S> {
+            type Output = Self;
+            #[inline]
+            fn $f(self, o: Self) -> Self {
+                $tr::$f(self, &o)
+            }
+        }
+    )*};
+}
+dual_by_value!(Add add, Sub sub, Mul mul, Div div);
 
 impl<S: Scalar> Scalar for Dual<S> {
     #[inline]
@@ -319,7 +334,7 @@ impl<S: Scalar> Scalar for Dual<S> {
         self.chain(self.v.cos(), -self.v.sin())
     }
     #[inline]
-    fn sin_cos(self) -> (Self, Self) {
+    fn sin_cos(&self) -> (Self, Self) {
         let (s, c) = self.v.sin_cos();
         (self.chain(s, c), self.chain(c, -s))
     }

@@ -232,6 +232,25 @@ fn up(x: f64) -> f64 {
     x.next_up()
 }
 
+/// `Σ |x|` in eight interleaved partial sums (one chain of dependent
+/// additions would cost a cycle count of four per coefficient; these
+/// vectorise). Any order of summing `n` non-negative terms has relative
+/// error ≤ γ_{n−1} (Higham, Thm 3.5): the bounds built on it allow for that.
+#[inline]
+fn abs_sum(xs: &[f64]) -> f64 {
+    let mut lanes = [0.0f64; 8];
+    let mut chunks = xs.chunks_exact(8);
+    for ch in &mut chunks {
+        for l in 0..8 {
+            lanes[l] += ch[l].abs();
+        }
+    }
+    for (l, x) in chunks.remainder().iter().enumerate() {
+        lanes[l] += x.abs();
+    }
+    lanes.iter().sum()
+}
+
 /// A Taylor model: coefficients `c[m * (KT+1) + k]` of `ξ^m τ^k` and an
 /// interval remainder.
 ///
@@ -512,13 +531,35 @@ impl<const N: usize> TmN<N> {
     /// `self * s` for a double `s`.
     fn scale_exact_err(&self, s: f64) -> Self {
         let mut out = *self;
-        let mut a = 0.0;
-        for x in out.c[..nm(self.d) * (KT + 1)].iter_mut() {
-            *x *= s;
-            a += x.abs();
-        }
+        out.scale_coefs(s);
+        let a = abs_sum(out.live());
         out.r = self.r * Iv::point(s) + Iv::sym(up(a * ERR) + TINY);
         out
+    }
+
+    /// The live coefficients (order `d`: a prefix).
+    #[inline]
+    fn live(&self) -> &[f64] {
+        &self.c[..nm(self.d) * (KT + 1)]
+    }
+
+    /// The coefficient operations of sums, differences and scalings, in
+    /// round-to-nearest (their rounding is the callers' to bound), shared
+    /// by [`TmN`] and [`Guess`] so that both compute the same polynomials.
+    #[inline]
+    fn scale_coefs(&mut self, s: f64) {
+        let n = nm(self.d) * (KT + 1);
+        for x in self.c[..n].iter_mut() {
+            *x *= s;
+        }
+    }
+    #[inline]
+    fn add_coefs(&mut self, o: &Self, sign: f64) {
+        // (`x + (−1)·y` is `x − y` exactly: negation is exact.)
+        let n = nm(self.d) * (KT + 1);
+        for (x, y) in self.c[..n].iter_mut().zip(&o.c[..n]) {
+            *x += sign * y;
+        }
     }
 
     /// Adds an interval to the remainder.
@@ -602,31 +643,56 @@ impl<const N: usize> TmN<N> {
     }
 }
 
-impl<const N: usize> Add for TmN<N> {
+// The operations take their right operand by reference (`Scalar`); by
+// value they are the same.
+macro_rules! by_value_rhs {
+    ($ty:ident: $($tr:ident $f:ident),*) => {$(
+        impl<const N: usize> $tr for $ty<N> {
+            type Output = Self;
+            #[inline]
+            fn $f(self, o: Self) -> Self {
+                $tr::$f(self, &o)
+            }
+        }
+    )*};
+}
+by_value_rhs!(TmN: Add add, Sub sub, Mul mul, Div div);
+by_value_rhs!(Guess: Add add, Sub sub, Mul mul, Div div);
+
+impl<const N: usize> Add<&TmN<N>> for TmN<N> {
     type Output = Self;
     #[inline]
-    fn add(self, o: Self) -> Self {
+    fn add(self, o: &Self) -> Self {
         if self.d != o.d {
             let d = self.d.min(o.d) as usize;
             return self.truncated(d) + o.truncated(d);
         }
-        let mut out = self;
-        let mut a = 0.0f64;
-        for i in 0..nm(self.d) * (KT + 1) {
-            out.c[i] += o.c[i];
-            a += out.c[i].abs();
-        }
-        // |fl(x+y) - (x+y)| ≤ u |fl(x+y)|.
-        out.r = self.r + o.r + Iv::sym(up(a * ERR) + TINY);
-        out
+        self.sum(o, 1.0)
     }
 }
 
-impl<const N: usize> Sub for TmN<N> {
+impl<const N: usize> TmN<N> {
+    /// `self + sign · o` (`sign` = ±1), of equal orders.
+    #[inline]
+    fn sum(mut self, o: &Self, sign: f64) -> Self {
+        self.add_coefs(o, sign);
+        // |fl(x±y) - (x±y)| ≤ u |fl(x±y)|.
+        let a = abs_sum(self.live());
+        let r = if sign < 0.0 { -o.r } else { o.r };
+        self.r = self.r + r + Iv::sym(up(a * ERR) + TINY);
+        self
+    }
+}
+
+impl<const N: usize> Sub<&TmN<N>> for TmN<N> {
     type Output = Self;
     #[inline]
-    fn sub(self, o: Self) -> Self {
-        self + (-o)
+    fn sub(self, o: &Self) -> Self {
+        if self.d != o.d {
+            let d = self.d.min(o.d) as usize;
+            return self.truncated(d) - o.truncated(d);
+        }
+        self.sum(o, -1.0)
     }
 }
 
@@ -653,9 +719,9 @@ fn zero_r(r: Iv) -> bool {
     r.lo == 0.0 && r.hi == 0.0
 }
 
-impl<const N: usize> Mul for TmN<N> {
+impl<const N: usize> Mul<&TmN<N>> for TmN<N> {
     type Output = Self;
-    fn mul(self, o: Self) -> Self {
+    fn mul(self, o: &Self) -> Self {
         if self.d != o.d {
             let d = self.d.min(o.d) as usize;
             return self.truncated(d) * o.truncated(d);
@@ -663,7 +729,7 @@ impl<const N: usize> Mul for TmN<N> {
         // Ranges are needed only against a non-zero remainder.
         let sa = self.scan(!zero_r(o.r));
         let sb = o.scan(!zero_r(self.r));
-        self.mul_scanned(&sa, &o, &sb)
+        self.mul_scanned(&sa, o, &sb)
     }
 }
 
@@ -791,9 +857,9 @@ impl<const N: usize> TmN<N> {
     }
 }
 
-impl<const N: usize> Div for TmN<N> {
+impl<const N: usize> Div<&TmN<N>> for TmN<N> {
     type Output = Self;
-    fn div(self, o: Self) -> Self {
+    fn div(self, o: &Self) -> Self {
         // A constant divisor: divide the coefficients (cheaper and tighter).
         if o.c[1..].iter().all(|&x| x == 0.0) && o.r.lo == 0.0 && o.r.hi == 0.0 {
             let d = o.c[0];
@@ -801,11 +867,10 @@ impl<const N: usize> Div for TmN<N> {
                 return Self::entire();
             }
             let mut out = self;
-            let mut a = 0.0;
             for x in out.c.iter_mut() {
                 *x /= d;
-                a += x.abs();
             }
+            let a = abs_sum(&out.c);
             out.r = self.r / Iv::point(d) + Iv::sym(up(a * ERR) + TINY);
             return out;
         }
@@ -865,7 +930,7 @@ impl<const N: usize> Scalar for TmN<N> {
     fn cos(self) -> Self {
         self.compose(cos_coef)
     }
-    fn sin_cos(self) -> (Self, Self) {
+    fn sin_cos(&self) -> (Self, Self) {
         let pw = self.powers();
         (
             self.compose_on(&pw, sin_coef),
@@ -950,19 +1015,32 @@ impl<const N: usize> Guess<N> {
 
 // Sums, negation and scaling cost little next to products: the model's
 // own operations, remainder then dropped (the same coefficients).
-impl<const N: usize> Add for Guess<N> {
+impl<const N: usize> Add<&Guess<N>> for Guess<N> {
     type Output = Self;
     #[inline]
-    fn add(self, o: Self) -> Self {
-        Guess::of(&(self.0 + o.0))
+    fn add(self, o: &Self) -> Self {
+        self.sum(o, 1.0)
     }
 }
 
-impl<const N: usize> Sub for Guess<N> {
+impl<const N: usize> Guess<N> {
+    #[inline]
+    fn sum(self, o: &Self, sign: f64) -> Self {
+        if self.0.d != o.0.d {
+            let d = self.0.d.min(o.0.d) as usize;
+            return self.truncated(d).sum(&o.truncated(d), sign);
+        }
+        let mut out = self;
+        out.0.add_coefs(&o.0, sign);
+        out
+    }
+}
+
+impl<const N: usize> Sub<&Guess<N>> for Guess<N> {
     type Output = Self;
     #[inline]
-    fn sub(self, o: Self) -> Self {
-        Guess::of(&(self.0 - o.0))
+    fn sub(self, o: &Self) -> Self {
+        self.sum(o, -1.0)
     }
 }
 
@@ -970,13 +1048,15 @@ impl<const N: usize> Neg for Guess<N> {
     type Output = Self;
     #[inline]
     fn neg(self) -> Self {
-        Guess::of(&-self.0)
+        let mut out = self;
+        out.0.scale_coefs(-1.0);
+        out
     }
 }
 
-impl<const N: usize> Mul for Guess<N> {
+impl<const N: usize> Mul<&Guess<N>> for Guess<N> {
     type Output = Self;
-    fn mul(self, o: Self) -> Self {
+    fn mul(self, o: &Self) -> Self {
         if self.0.d != o.0.d {
             let d = self.0.d.min(o.0.d) as usize;
             return self.truncated(d) * o.truncated(d);
@@ -987,9 +1067,9 @@ impl<const N: usize> Mul for Guess<N> {
     }
 }
 
-impl<const N: usize> Div for Guess<N> {
+impl<const N: usize> Div<&Guess<N>> for Guess<N> {
     type Output = Self;
-    fn div(self, o: Self) -> Self {
+    fn div(self, o: &Self) -> Self {
         if o.0.c[1..].iter().all(|&x| x == 0.0) {
             let d = o.0.c[0];
             let mut out = self;
@@ -1016,7 +1096,7 @@ impl<const N: usize> Scalar for Guess<N> {
     fn cos(self) -> Self {
         self.compose(cos_coef)
     }
-    fn sin_cos(self) -> (Self, Self) {
+    fn sin_cos(&self) -> (Self, Self) {
         let pw = self.powers();
         (
             self.compose_on(&pw, sin_coef),
@@ -1030,7 +1110,9 @@ impl<const N: usize> Scalar for Guess<N> {
         self.compose(atan_coef)
     }
     fn scale(self, c: f64) -> Self {
-        Guess::of(&self.0.scale_exact_err(c))
+        let mut out = self;
+        out.0.scale_coefs(c);
+        out
     }
 }
 
