@@ -6,7 +6,7 @@
 //! STEP=h (Taylor-model step of the subdivision), INITIAL=n (initial pieces of the whole box),
 //! REFRAME=t|none (reframing time), HANDOFF=first,every|none (handoffs to `reach`),
 //! FRAME_MERGES=0|1 (merges in the linearised flow's frame), OPENING=from,part,whole|none (`split::ShareOpening`; default: SplitConfig's),
-//! JAC_ORDER=n (`TmConfig::jacobian_order`), WIDEST=1 (prints the tube's x/y half-widths at a few times and its widest steps).
+//! JAC_ORDER=n (`TmConfig::jacobian_order`), LOWER=from,cubic,jacobian_order|none (`SplitConfig::lower`), WIDEST=1 (prints the tube's x/y half-widths at a few times and its widest steps).
 //! Prints a digest of the tube's steps (bit-identical runs print the same).
 fn main() {
     let a: Vec<String> = std::env::args().collect();
@@ -52,6 +52,14 @@ fn main() {
     if let Ok(v) = std::env::var("HANDOFF") {
         let m: Vec<f64> = v.split(',').filter_map(|x| x.parse().ok()).collect();
         cfg.handoff = (m.len() == 2).then(|| (m[0], m[1]));
+    }
+    if let Ok(v) = std::env::var("LOWER") {
+        let m: Vec<f64> = v.split(',').filter_map(|x| x.parse().ok()).collect();
+        cfg.lower = (m.len() == 3).then(|| shieldc::split::Lower {
+            from: m[0],
+            cubic: m[1],
+            jacobian_order: m[2] as usize,
+        });
     }
     if let Ok(v) = std::env::var("FRAME_MERGES") {
         cfg.frame_merges = v == "1";

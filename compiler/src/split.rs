@@ -119,6 +119,8 @@ pub struct SplitStats {
     /// the largest bound on its difference from the hover then, relative
     /// to the guard.
     pub opening: Option<(f64, f64)>,
+    /// The latest time at which a set went on at order 2 (`Lower`).
+    pub lowered_at: Option<f64>,
 }
 
 /// Tuning of the subdivision; soundness does not depend on it.
@@ -171,6 +173,9 @@ pub struct SplitConfig {
     /// failed offer costs 2–11 ms, against ~5 ms per Taylor-model step).
     /// `None`: never.
     pub handoff: Option<(f64, f64)>,
+    /// When a set that runs to the flight's end goes on at a lower order
+    /// (`Lower`). `None`: never.
+    pub lower: Option<Lower>,
     /// Whether the merges after the reframing restart the whole in the
     /// frame of the linearised flow too (as the reframing does) instead
     /// of from the box hull. Measured alone on the short flights at
@@ -206,6 +211,21 @@ pub struct ShareOpening {
     pub whole: f64,
 }
 
+/// From `from` (s), every half second until it happens, a set that runs
+/// to the flight's end is offered to go on with models of order 2 (the
+/// bound of its cubic terms moved into its error zonotope,
+/// `TmState::lowered`) and the Jacobian at `jacobian_order`; it does if
+/// that bound is at most `cubic` of the guard in every component. Once the
+/// loop has contracted the set its cubic terms are small, and a step at
+/// order 2 costs a fraction of one at order 3. Soundness does not depend
+/// on it (the lowered set holds the set).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Lower {
+    pub from: f64,
+    pub cubic: f64,
+    pub jacobian_order: usize,
+}
+
 /// When, at a merge time where the whole set cannot be merged, subtrees of
 /// pieces are merged instead (each into one set, run on to the next merge
 /// time). Soundness does not depend on it.
@@ -231,6 +251,11 @@ impl Default for SplitConfig {
             reframe_at: Some(0.5),
             step: 0.015,
             handoff: Some((2.0, 0.5)),
+            lower: Some(Lower {
+                from: 1.0,
+                cubic: 0.02,
+                jacobian_order: 1,
+            }),
             frame_merges: true,
             share_opening: Some(ShareOpening {
                 from: 0.2,
@@ -753,6 +778,24 @@ fn run_to_end(
         }
     }
     handoffs.dedup();
+    // The lowering's offers pause the run too (not offered a handoff).
+    let lower = cfg.lower.filter(|l| l.from.is_finite());
+    let mut pauses = handoffs.clone();
+    if let Some(l) = lower {
+        let mut h = l.from.max(0.0);
+        while h < t_limit {
+            if let Some(k) = reach::grid_k_at_or_after(big_t, step, h) {
+                if k > span.start_k && reach::grid_time(big_t, step, k) < t_limit {
+                    pauses.push(k);
+                }
+            }
+            h += 0.5;
+        }
+    }
+    pauses.sort_unstable();
+    pauses.dedup();
+    let mut tm_cfg = *tm_cfg;
+    let tm_cfg = &mut tm_cfg;
     let reach_cfg = reach::ReachConfig {
         step,
         ..reach::ReachConfig::default()
@@ -768,7 +811,7 @@ fn run_to_end(
             ..t
         }
     };
-    for k in handoffs {
+    for k in pauses {
         let until = Span {
             pause_k: Some(k),
             ..span
@@ -791,28 +834,41 @@ fn run_to_end(
             start_t: t,
             ..span
         };
-        let half = st.deviation_box().map(|x| x.mag());
-        let clock = std::time::Instant::now();
-        let handed = reach::run_span_from_box(prob, &reach_cfg, &half, &span);
-        if std::env::var_os("SPLIT_TRACE").is_some() {
-            let w: Vec<String> = (0..9)
-                .map(|i| format!("{:.3}", half[i] / prob.guard[i]))
-                .collect();
-            let what = match &handed {
-                Driven::Done(tl) => format!("{:?} at {:.2}", tl.status, tl.t_end),
-                Driven::Paused { .. } => "paused".into(),
-            };
-            eprintln!(
-                "handoff at {t:.2} from [{}] (guard units): {what}, {:.1} ms",
-                w.join(","),
-                clock.elapsed().as_secs_f64() * 1e3
-            );
-        }
-        if let Driven::Done(tail) = handed {
-            if tail.status == Status::Verified {
+        if handoffs.contains(&k) {
+            if let Some(tail) = offer(prob, &reach_cfg, &st, &span, t) {
                 stats.handoffs += 1;
                 stats.handed_off_at = Some(stats.handed_off_at.map_or(t, |h: f64| h.max(t)));
                 return done(tail, steps, max_hw);
+            }
+        }
+        let lowering = lower.filter(|l| {
+            t >= l.from && st.order() > 2 && {
+                let c = st.cubic_bound();
+                (0..9).all(|i| c[i] <= l.cubic * prob.guard[i])
+            }
+        });
+        if let Some(lw) = lowering {
+            if let Some(l) = st.lowered(2) {
+                if std::env::var_os("SPLIT_TRACE").is_some() {
+                    let a = st.deviation_box();
+                    let c = st.cubic_bound();
+                    let w: Vec<String> = (0..9)
+                        .map(|i| {
+                            format!(
+                                "{:.4}/{:.3}",
+                                c[i] / prob.guard[i],
+                                a[i].mag() / prob.guard[i]
+                            )
+                        })
+                        .collect();
+                    eprintln!(
+                        "lowered at {t:.2}: cubic/box [{}] (guard units)",
+                        w.join(",")
+                    );
+                }
+                st = l;
+                tm_cfg.jacobian_order = lw.jacobian_order;
+                stats.lowered_at = Some(stats.lowered_at.map_or(t, |h: f64| h.max(t)));
             }
         }
     }
@@ -820,6 +876,38 @@ fn run_to_end(
         unreachable!("a span without a pause point paused")
     };
     done(t, steps, max_hw)
+}
+
+/// The first-order engine's tube from the box of `st` at `t` over `span`,
+/// if it verifies the flight.
+fn offer(
+    prob: &FlightProblem,
+    reach_cfg: &reach::ReachConfig,
+    st: &TmState,
+    span: &Span,
+    t: f64,
+) -> Option<Tube> {
+    let half = st.deviation_box().map(|x| x.mag());
+    let clock = std::time::Instant::now();
+    let handed = reach::run_span_from_box(prob, reach_cfg, &half, span);
+    if std::env::var_os("SPLIT_TRACE").is_some() {
+        let w: Vec<String> = (0..9)
+            .map(|i| format!("{:.3}", half[i] / prob.guard[i]))
+            .collect();
+        let what = match &handed {
+            Driven::Done(tl) => format!("{:?} at {:.2}", tl.status, tl.t_end),
+            Driven::Paused { .. } => "paused".into(),
+        };
+        eprintln!(
+            "handoff at {t:.2} from [{}] (guard units): {what}, {:.1} ms",
+            w.join(","),
+            clock.elapsed().as_secs_f64() * 1e3
+        );
+    }
+    match handed {
+        Driven::Done(tail) if tail.status == Status::Verified => Some(tail),
+        _ => None,
+    }
 }
 
 /// The first pieces of the part `whole`: whole levels of bisection, at

@@ -302,6 +302,7 @@ fn split_tubes_contain_sampled_flights() {
         handoff: None,
         frame_merges: false,
         share_opening: None,
+        lower: None,
     };
     let (tube, st) = split::tube(&prob, &cfg, &groups);
     eprintln!("split 0.8 guard, group merges: {:?}, {st:?}", tube.status);
@@ -334,6 +335,11 @@ fn split_tubes_contain_sampled_flights() {
             // The first-order engine finished the flight (`handoff`): the
             // samples below check its part of the tube too.
             assert!(st.handoffs == 1 && st.handed_off_at.is_some(), "{st:?}");
+            // Before it, the set went on at order 2 (`Lower`): checked too.
+            assert!(
+                st.lowered_at.is_some_and(|t| t < st.handed_off_at.unwrap()),
+                "{st:?}"
+            );
         } else {
             // A later merge, restarted in its own frame (`frame_merges`).
             assert!(

@@ -451,7 +451,13 @@ fn try_step(
         return Err(StepFail::Diverged);
     }
     let h = t1 - t0;
-    let rf_tm = reference_tm_remembered(p, &prob.leg, t0, h);
+    let mut rf_tm = reference_tm_remembered(p, &prob.leg, t0, h);
+    // A set of a lower order (`TmState::lowered`): the reference at that
+    // order too, once, not in every operation (constant in ξ: exact).
+    let order = poly.iter().map(|t| t.d).max().unwrap_or(0) as usize;
+    if order < poly::DEG {
+        rf_tm = rf_tm.map(|t| t.truncated(order));
+    }
     // Box containing the whole set at t0, for the error propagation.
     let prange: [Iv; 9] = core::array::from_fn(|i| poly[i].range());
     let b: [f64; 9] = core::array::from_fn(|i| (prange[i].mag() + hull[i]).next_up());
@@ -627,6 +633,37 @@ impl TmState {
             }
         }
         st
+    }
+    /// The same set with its models at order `d` (if lower): the dropped
+    /// terms' bound (`Tm::truncated`) becomes one error generator per
+    /// component, after re-centring the constant as a step's end does.
+    pub fn lowered(&self, d: usize) -> Option<TmState> {
+        let mut half = [0.0f64; 9];
+        let mut st = self.clone();
+        for i in 0..9 {
+            let t = self.poly[i].truncated(d);
+            let mut q = t;
+            q.r = Iv::point(0.0);
+            let c0 = q.coef(0, 0);
+            let nc0 = c0 + t.r.mid();
+            q.set_coef(0, 0, nc0);
+            // t(ξ) ∈ q(ξ) + (c0 − nc0) + r, exactly.
+            let rest = (Iv::point(c0) - Iv::point(nc0)) + t.r;
+            if !rest.is_finite() || !q.is_finite() {
+                return None;
+            }
+            half[i] = rest.mag().next_up();
+            st.poly[i] = q;
+        }
+        st.widened(&half)
+    }
+    /// Bound of each component's terms above order 2.
+    pub fn cubic_bound(&self) -> [f64; 9] {
+        core::array::from_fn(|i| self.poly[i].above_order(2).mag())
+    }
+    /// The models' order.
+    pub fn order(&self) -> u8 {
+        self.poly.iter().map(|t| t.d).max().unwrap_or(0)
     }
     /// The set grown by the box `[-half, half]` (one error generator per
     /// component): it holds every state within `half` of one of this set
@@ -830,5 +867,66 @@ mod tests {
                 &reference_tm(&q, &leg, t0, h),
             );
         }
+    }
+
+    /// A set lowered to order 2 holds the set: at sampled `ξ` each
+    /// component's cubic polynomial is within the new generator of the
+    /// quadratic one, and nothing of order 3 is left.
+    #[test]
+    fn a_lowered_set_holds_the_set() {
+        use rand::{Rng, SeedableRng};
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../scenarios/grid4x4-thesis-guard.toml");
+        let spec = crate::spec::load_spec(&path).unwrap();
+        let mut prob = crate::compile::flight_problem(&spec, [0, 1]);
+        // A quarter of the box, 0.3 s into the flight: the cubic terms
+        // have grown.
+        prob.guard = prob.guard.map(|g| 0.25 * g);
+        let cfg = TmConfig {
+            step: 0.015,
+            ..TmConfig::default()
+        };
+        let init = InitBox {
+            lo: prob.guard.map(|g| -g),
+            hi: prob.guard,
+        };
+        let k = reach::grid_k_at_or_after(prob.leg.duration, cfg.step, 0.3).unwrap();
+        let span = reach::Span {
+            start_k: 0,
+            start_t: 0.0,
+            pause_k: Some(k),
+            min_end: 0.0,
+        };
+        let (out, st) = run_span(&prob, &cfg, TmState::from_box(&init), &span);
+        assert!(matches!(out, reach::Driven::Paused { .. }));
+        let cubic = st.cubic_bound();
+        assert!(cubic.iter().all(|&c| c > 0.0), "{cubic:?}");
+        let low = st.lowered(2).unwrap();
+        assert_eq!(low.order(), 2);
+        assert!(low.cubic_bound().iter().all(|&c| c == 0.0));
+        // The new generators (one per component) are the hull's growth.
+        let grown: [f64; 9] = core::array::from_fn(|i| low.hull[i] - st.hull[i]);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut worst = 0.0f64;
+        for n in 0..4000 {
+            let xi: [f64; 9] = core::array::from_fn(|_| {
+                // Corners and faces too, where cubic terms peak.
+                match n % 4 {
+                    0 => rng.random_range(-1.0..=1.0),
+                    _ => [-1.0, 1.0][rng.random_range(0..2)],
+                }
+            });
+            for i in 0..9 {
+                let gap = (st.poly[i].eval(&xi, 0.0) - low.poly[i].eval(&xi, 0.0)).abs();
+                assert!(
+                    gap <= grown[i] * (1.0 + 1e-9) + 1e-15,
+                    "component {i}: {gap} outside {}",
+                    grown[i]
+                );
+                worst = worst.max(gap / grown[i]);
+            }
+        }
+        // The bound is not vacuous: the sampled gaps come near it.
+        assert!(worst > 0.1, "{worst}");
     }
 }

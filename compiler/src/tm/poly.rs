@@ -325,12 +325,29 @@ impl<const N: usize> TmN<N> {
     /// higher `ξ`-degree are bounded over the domain (as in
     /// [`Self::poly_range`]) and moved into the remainder.
     pub fn truncated(&self, d: usize) -> Self {
+        let (mut out, high) = self.split_at_order(d);
+        if let Some(h) = high {
+            out.r = out.r + h.poly_range();
+        }
+        out
+    }
+
+    /// The range of the terms of `ξ`-degree above `d` (0 if none).
+    pub fn above_order(&self, d: usize) -> Iv {
+        self.split_at_order(d)
+            .1
+            .map_or(Iv::point(0.0), |h| h.poly_range())
+    }
+
+    /// The model at order `min(d, self.d)` without those terms (remainder
+    /// as it was), and those terms if any is not zero.
+    fn split_at_order(&self, d: usize) -> (Self, Option<Self>) {
         let d = d.min(self.d as usize);
         let deg = &tables().deg;
         let mut out = *self;
         out.d = d as u8;
         if d >= self.d as usize {
-            return out;
+            return (out, None);
         }
         let mut high = Self::zero();
         let mut any = false;
@@ -346,10 +363,7 @@ impl<const N: usize> TmN<N> {
                 }
             }
         }
-        if any {
-            out.r = out.r + high.poly_range();
-        }
-        out
+        (out, any.then_some(high))
     }
     /// The exact constant `x`.
     pub fn constant(x: f64) -> Self {
