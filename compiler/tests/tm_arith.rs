@@ -318,8 +318,8 @@ fn tm_step_encloses_simulation() {
     let x = shieldc::tm::tm_step(&p, &rf, &x0, h).expect("step validates");
     let guides = [M9::zeros(), M9::from_element(0.05), M9::from_element(2.0)];
     for (g, hj) in guides.iter().enumerate() {
-        let xg =
-            shieldc::tm::tm_step_guided(&p, &rf, &x0, h, Some(hj), None).expect("step validates");
+        let xg = shieldc::tm::tm_step_guided(&p, &rf, &x0, h, Some(hj), None, None)
+            .expect("step validates");
         step_encloses(&p, &leg, &guard, t0, h, &xg, 10 + g as u64);
     }
     step_encloses(&p, &leg, &guard, t0, h, &x, 3);
@@ -531,4 +531,36 @@ fn sparse_partials_skip_only_zeros() {
     }
     // (34 of the 81 entries of the Jacobian are structurally zero.)
     assert!(skipped >= 200 * 30, "only {skipped} partials skipped");
+}
+
+/// A flow continued over the next step (`TmN::continued`, the next step's
+/// first guess) is the polynomial at `1 + τ`, with its `τ`-free part the
+/// new start's: `start(ξ) + P(ξ, 1 + τ) − P(ξ, 1)`.
+#[test]
+fn a_continued_flow_is_the_polynomial_shifted_in_tau() {
+    let mut rng = ChaCha8Rng::seed_from_u64(41);
+    for _ in 0..20 {
+        let p = random_tm(&mut rng, 0.3, 0.5, 0.0);
+        let mut start = random_tm(&mut rng, -0.2, 0.5, 0.0);
+        // A start has no power of τ (a step's end).
+        for m in 0..NM {
+            for k in 1..=KT {
+                start.set_coef(m, k, 0.0);
+            }
+        }
+        let c = p.continued(&start);
+        for _ in 0..50 {
+            let (xi, tau) = point(&mut rng);
+            let want = start.eval(&xi, 0.0) + p.eval(&xi, 1.0 + tau) - p.eval(&xi, 1.0);
+            let got = c.eval(&xi, tau);
+            assert!(
+                (got - want).abs() <= 1e-12 * (1.0 + want.abs()),
+                "{got} against {want}"
+            );
+        }
+        // Its τ-free part is the start's, exactly.
+        for m in 0..NM {
+            assert_eq!(c.coef(m, 0), start.coef(m, 0));
+        }
+    }
 }

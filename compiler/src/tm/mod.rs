@@ -271,7 +271,7 @@ impl Tm {
 /// Validated Taylor-model flow over one step from the polynomials `p0`
 /// (in `ξ`): returns `x` with the solution in `x` for all `(ξ, τ)`.
 pub fn tm_step(p: &Params, rf: &RefPoint<Tm>, p0: &[Tm; 9], h: f64) -> Option<[Tm; 9]> {
-    tm_step_guided(p, rf, p0, h, None, None)
+    tm_step_guided(p, rf, p0, h, None, None, None)
 }
 
 /// [`tm_step`], with `hj ≥ h |∂F/∂e|` entrywise (an estimate suffices:
@@ -286,14 +286,28 @@ pub fn tm_step_guided(
     h: f64,
     hj: Option<&lohner::M9>,
     hint: Option<&[Iv; 9]>,
+    prev: Option<&[Tm; 9]>,
 ) -> Option<[Tm; 9]> {
-    let mut x = *p0;
     // Each application fixes one more power of τ (x₀ = P_k is right to
     // τ⁰), so after KT the kept polynomial is the fixed point up to
     // rounding; more iterations only cost (measured: identical tubes).
+    // From the last step's flow continued (`prev`, a step as long) its
+    // higher powers are nearly right already, and KT − 1 applications
+    // leave an error in the τ³ coefficient of second order in `h |∂F/∂e|`
+    // times the continuation's, which the validation sweeps into the
+    // remainder (measured on the 16 flights of a 4×4 build at MODEL.md's
+    // guard: the same widest half-widths, 4% less time; one application:
+    // 4% less again, 0.1% wider). Soundness rests on the validation alone.
     // (On the polynomial parts alone: these remainders are discarded.)
+    let (mut x, iters) = match prev {
+        Some(q) if q.iter().zip(p0).all(|(a, b)| a.d == b.d) => (
+            core::array::from_fn(|i| q[i].continued(&p0[i])),
+            poly::KT - 1,
+        ),
+        _ => (*p0, poly::KT),
+    };
     let rf_g = rf.map(|t| poly::Guess::of(&t));
-    for _ in 0..poly::KT {
+    for _ in 0..iters {
         x = guess_picard(p, &rf_g, p0, &x, h);
     }
     // The remainder of the step before (of the same length) as the first
@@ -430,8 +444,8 @@ struct StepOut {
     step: TubeStep,
     poly: [Tm; 9],
     gens: Vec<AGen>,
-    /// The flow's validated remainder over the step.
-    w: [Iv; 9],
+    /// The flow's validated model over the step.
+    flow: [Tm; 9],
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -444,6 +458,7 @@ fn try_step(
     t0: f64,
     t1: f64,
     hint: Option<&[Iv; 9]>,
+    prev: Option<&[Tm; 9]>,
 ) -> Result<StepOut, StepFail> {
     let p = &prob.params;
     // Sterbenz: t1 - t0 is exact when t0 = 0 or t1 ≤ 2 t0.
@@ -474,7 +489,7 @@ fn try_step(
     if !(norm < lohner::MAX_STEP_NORM) {
         return Err(StepFail::Retry);
     }
-    let x = tm_step_guided(p, &rf_tm, poly, h, Some(&n_abs), hint).ok_or(StepFail::Retry)?;
+    let x = tm_step_guided(p, &rf_tm, poly, h, Some(&n_abs), hint, prev).ok_or(StepFail::Retry)?;
     let c = (norm.exp() - 1.0) * (1.0 + 1e-12) + TINY;
     // |Y(s) - I| ≤ exp(s A) - I ≤ exp(h A) - I entrywise, A = |J| over the
     // a-priori box (comparison with the positive system: the Picard
@@ -544,7 +559,7 @@ fn try_step(
         step: TubeStep { t0, t1, lo, hi },
         poly: new_poly,
         gens: new_gens,
-        w: x.map(|t| t.r),
+        flow: x,
     })
 }
 
@@ -689,22 +704,36 @@ struct TmEngine<'a, 'o> {
     cfg: &'a TmConfig,
     st: TmState,
     obs: Observer<'o>,
-    /// The last step's length and flow remainder: the first candidate for
-    /// the next step of the same length (`tm_step_guided`).
-    last: Option<(f64, [Iv; 9])>,
+    /// The last step's length and flow: its remainder is the first
+    /// candidate for the next step of the same length, and the flow
+    /// continued its first guess (`tm_step_guided`).
+    last: Option<(f64, [Tm; 9])>,
 }
 
 impl reach::Integrator for TmEngine<'_, '_> {
     fn step(&mut self, t0: f64, t1: f64) -> Result<TubeStep, StepFail> {
         let cfg = self.cfg;
         let st = &mut self.st;
-        let hint = self
+        let last = self
             .last
             .as_ref()
-            .filter(|l| (l.0 - (t1 - t0)).abs() <= 1e-9 * l.0)
-            .map(|l| &l.1);
-        let out = try_step(self.prob, cfg, &st.poly, &st.gens, &st.hull, t0, t1, hint)?;
-        self.last = Some((t1 - t0, out.w));
+            .filter(|l| (l.0 - (t1 - t0)).abs() <= 1e-9 * l.0);
+        let hint = last.map(|l| l.1.map(|t| t.r));
+        // The last flow continued is the next step's first guess only if
+        // the steps are equally long (exactly: `τ` shifts by one).
+        let prev = last.filter(|l| l.0 == t1 - t0).map(|l| &l.1);
+        let out = try_step(
+            self.prob,
+            cfg,
+            &st.poly,
+            &st.gens,
+            &st.hull,
+            t0,
+            t1,
+            hint.as_ref(),
+            prev,
+        )?;
+        self.last = Some((t1 - t0, out.flow));
         st.poly = out.poly;
         st.gens = out.gens;
         affine::reduce(&mut st.gens, cfg.max_generators);

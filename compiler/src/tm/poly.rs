@@ -517,6 +517,23 @@ impl<const N: usize> TmN<N> {
         out
     }
 
+    /// The polynomial continued over the next step of the same length,
+    /// `P(ξ, 1 + τ)` (Taylor shift in `τ`), with its `τ`-free part
+    /// replaced by `start`'s: a first guess of the next step's flow (not
+    /// rigorous: no remainder).
+    pub fn continued(&self, start: &Self) -> Self {
+        const _: () = assert!(KT == 3);
+        let mut out = *start;
+        out.r = Iv::point(0.0);
+        for m in 0..nm(self.d.min(start.d)) {
+            let c: [f64; 4] = core::array::from_fn(|k| self.c[at(m, k)]);
+            out.c[at(m, 1)] = c[1] + 2.0 * c[2] + 3.0 * c[3];
+            out.c[at(m, 2)] = c[2] + 3.0 * c[3];
+            out.c[at(m, 3)] = c[3];
+        }
+        out
+    }
+
     /// `∫_0^τ self(ξ, σ) dσ` over `τ ∈ [0, 1]`.
     pub fn integrate_tau(&self) -> Self {
         let mut out = Self::zero();
