@@ -311,13 +311,17 @@ impl<const N: usize> TmN<N> {
     /// The same functions in storage of `M` coefficients, at order
     /// `min(d, self.d, max order of M)` (higher terms into the remainder).
     pub fn narrow<const M: usize>(&self, d: usize) -> TmN<M> {
-        let d = d.min(TmN::<M>::DMAX as usize);
-        let t = self.truncated(d);
+        // (As `truncated` then copied, without the intermediate copy; the
+        // higher terms' range only if there are any, as `truncated`.)
+        let d = d.min(TmN::<M>::DMAX as usize).min(self.d as usize);
         let mut out = TmN::<M>::zero();
-        let n = nm(t.d) * (KT + 1);
-        out.c[..n].copy_from_slice(&t.c[..n]);
-        out.r = t.r;
-        out.d = t.d;
+        let n = nm(d as u8) * (KT + 1);
+        out.c[..n].copy_from_slice(&self.c[..n]);
+        out.r = self.r;
+        out.d = d as u8;
+        if self.c[n..nm(self.d) * (KT + 1)].iter().any(|&x| x != 0.0) {
+            out.r = out.r + self.above_order(d);
+        }
         out
     }
 
