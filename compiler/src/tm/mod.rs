@@ -401,7 +401,7 @@ fn tm_jacobian<const N: usize>(
     let order = cfg.jacobian_order;
     let rd = rf_tm.map(|t| Dual::konst(t.narrow::<N>(order)));
     let xd: [Dual<poly::TmN<N>>; 9] =
-        core::array::from_fn(|i| Dual::var(x[i].add_iv(Iv::sym(zstep[i])).narrow::<N>(order), i));
+        core::array::from_fn(|i| Dual::var(x[i].narrow::<N>(order).add_iv(Iv::sym(zstep[i])), i));
     let out = model::deviation_field(p, &rd, &xd);
     let jt: [[poly::TmN<N>; 9]; 9] = core::array::from_fn(|i| out[i].d);
     if cfg.affine_errors {

@@ -329,46 +329,30 @@ impl<const N: usize> TmN<N> {
     /// higher `ξ`-degree are bounded over the domain (as in
     /// [`Self::poly_range`]) and moved into the remainder.
     pub fn truncated(&self, d: usize) -> Self {
-        let (mut out, high) = self.split_at_order(d);
-        if let Some(h) = high {
-            out.r = out.r + h.poly_range();
+        let d = d.min(self.d as usize);
+        let mut out = *self;
+        out.d = d as u8;
+        let (a, b) = (nm(d as u8) * (KT + 1), nm(self.d) * (KT + 1));
+        if self.c[a..b].iter().any(|&x| x != 0.0) {
+            out.r = out.r + self.above_order(d);
+            out.c[a..b].fill(0.0);
         }
         out
     }
 
-    /// The range of the terms of `ξ`-degree above `d` (0 if none).
+    /// The range of the terms of `ξ`-degree above `d` (0 if none): the
+    /// [`Self::poly_range`] of those rows alone.
     pub fn above_order(&self, d: usize) -> Iv {
-        self.split_at_order(d)
-            .1
-            .map_or(Iv::point(0.0), |h| h.poly_range())
+        let d = d.min(self.d as usize);
+        if self.c[nm(d as u8) * (KT + 1)..nm(self.d) * (KT + 1)]
+            .iter()
+            .all(|&x| x == 0.0)
+        {
+            return Iv::point(0.0);
+        }
+        self.scan_rows(nm(d as u8)..nm(self.d), true).3
     }
 
-    /// The model at order `min(d, self.d)` without those terms (remainder
-    /// as it was), and those terms if any is not zero.
-    fn split_at_order(&self, d: usize) -> (Self, Option<Self>) {
-        let d = d.min(self.d as usize);
-        let deg = &tables().deg;
-        let mut out = *self;
-        out.d = d as u8;
-        if d >= self.d as usize {
-            return (out, None);
-        }
-        let mut high = Self::zero();
-        let mut any = false;
-        for m in 0..Self::NMON {
-            if deg[m] as usize > d {
-                for k in 0..=KT {
-                    let v = out.c[at(m, k)];
-                    if v != 0.0 {
-                        high.c[at(m, k)] = v;
-                        out.c[at(m, k)] = 0.0;
-                        any = true;
-                    }
-                }
-            }
-        }
-        (out, any.then_some(high))
-    }
     /// The exact constant `x`.
     pub fn constant(x: f64) -> Self {
         let mut t = Self::zero();
@@ -439,12 +423,22 @@ impl<const N: usize> TmN<N> {
     /// division, error ≤ 4u Σ_k |c_k| ≤ ERR Σ_k |c_k|; the final sums have
     /// ≤ NM = 220 terms, error ≤ γ_220 Σ |terms| < SUM Σ |terms|.
     fn scan(&self, range: bool) -> ([f64; DEG + 1], [f64; KT + 1], [bool; NM], Iv) {
+        self.scan_rows(0..nm(self.d), range)
+    }
+
+    /// [`Self::scan`] of the monomial rows `rows` alone (the others as if
+    /// zero).
+    fn scan_rows(
+        &self,
+        rows: core::ops::Range<usize>,
+        range: bool,
+    ) -> ([f64; DEG + 1], [f64; KT + 1], [bool; NM], Iv) {
         let tb = tables();
         let mut nd = [0.0f64; DEG + 1];
         let mut nt = [0.0f64; KT + 1];
         let mut nz = [false; NM];
         let (mut lo, mut hi, mut mag) = (0.0f64, 0.0f64, 0.0f64);
-        for m in 0..nm(self.d) {
+        for m in rows {
             let cs: [f64; KT + 1] = core::array::from_fn(|k| self.c[at(m, k)]);
             let ab = cs.map(f64::abs);
             let row = ab[0] + ab[1] + ab[2] + ab[3];
