@@ -100,7 +100,10 @@ fn check_sample(spec: &ShieldSpec, flight: &Flight, x0: [f64; 9]) -> Result<f64,
             return Err(format!("no tube step covers t={t}"));
         }
         for i in 0..9 {
-            if !(st.lo[i] <= x[i] && x[i] <= st.hi[i]) {
+            // The simulation's own rounding after k RK4 steps, as in
+            // `shieldc verify` (`k ε (|x| + 1)`, at most ~1e-11 here).
+            let e = k as f64 * f64::EPSILON * (x[i].abs() + 1.0);
+            if !(st.lo[i] - e <= x[i] && x[i] <= st.hi[i] + e) {
                 return Err(format!(
                     "d={:?} t={t:.4}: x[{i}]={} outside [{}, {}] (x0={x0:?})",
                     flight.d, x[i], st.lo[i], st.hi[i]

@@ -90,11 +90,17 @@ fn after() -> f64 {
         .unwrap_or(0.0)
 }
 
-fn in_box(st: &TubeStep, x: &[f64; 9], shrink: f64) -> bool {
+/// Is `x`, after `n` RK4 steps, in the step's box (shrunk by `shrink`)?
+/// The simulation's own rounding is allowed for, `n ε (|x| + 1)` as in
+/// `shieldc verify`: on long flights a contracted tube is as narrow as
+/// that (about 1e-13 m in `z` after 80 s; here at most ~1e-11 m, against
+/// boxes of 1e-3 m and more while anything moves).
+fn in_box(st: &TubeStep, x: &[f64; 9], shrink: f64, n: usize) -> bool {
     (0..9).all(|i| {
         let c = 0.5 * (st.lo[i] + st.hi[i]);
         let r = 0.5 * (st.hi[i] - st.lo[i]) * (1.0 - shrink);
-        x[i] >= c - r && x[i] <= c + r
+        let e = n as f64 * f64::EPSILON * (x[i].abs() + 1.0);
+        x[i] >= c - r - e && x[i] <= c + r + e
     })
 }
 
@@ -154,10 +160,11 @@ fn check_tube(
                 if *idx >= steps.len() || t < t_after {
                     return true; // beyond the tube (t > t_end): not claimed
                 }
-                let mut ok = in_box(&steps[*idx], x, shrink);
+                let n = (t / H).ceil() as usize;
+                let mut ok = in_box(&steps[*idx], x, shrink, n);
                 // A shared step end lies in both steps.
                 if steps[*idx].t1 == t && *idx + 1 < steps.len() {
-                    ok &= in_box(&steps[*idx + 1], x, shrink);
+                    ok &= in_box(&steps[*idx + 1], x, shrink, n);
                 }
                 ok
             };
