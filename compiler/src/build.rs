@@ -128,6 +128,33 @@ pub fn existing(out_dir: &Path, spec: &ShieldSpec, cfg: &CompileConfig) -> Optio
     })
 }
 
+/// Records `file_name` at `idx`, atomically ([`write_file_atomic`]).
+fn write_index(idx: &Path, file_name: &str) -> std::io::Result<()> {
+    write_file_atomic(idx, file_name.as_bytes())
+}
+
+/// Writes a small file atomically: through a temporary file of this
+/// writer's own (process and count) and a rename, so that readers never
+/// see a part of it and concurrent writers of one path (builds of one
+/// spec record the same index entry) never rename each other's file away.
+pub fn write_file_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static COUNT: AtomicU64 = AtomicU64::new(0);
+    let name = path
+        .file_name()
+        .map_or_else(Default::default, |n| n.to_string_lossy());
+    let tmp = path.with_file_name(format!(
+        ".{name}.{}.{}.tmp",
+        std::process::id(),
+        COUNT.fetch_add(1, Ordering::Relaxed)
+    ));
+    let result = std::fs::write(&tmp, bytes).and_then(|()| std::fs::rename(&tmp, path));
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
 pub fn hex(h: &[u8; 32]) -> String {
     h.iter().map(|b| format!("{b:02x}")).collect()
 }
@@ -161,9 +188,7 @@ pub fn build(
         .expect("table file name")
         .to_string_lossy()
         .into_owned();
-    let tmp = idx.with_extension("tmp");
-    std::fs::write(&tmp, file_name.as_bytes()).map_err(io(&tmp))?;
-    std::fs::rename(&tmp, &idx).map_err(io(&idx))?;
+    write_index(&idx, &file_name).map_err(io(&idx))?;
     let t = Table::from_bytes(&bytes).map_err(EncodeError::from)?;
     Ok(Built {
         path,
@@ -174,4 +199,35 @@ pub fn build(
         bytes: bytes.len(),
         existed,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Concurrent builds of one spec (cargo runs test binaries side by
+    /// side) record the same index entry at the same time: every record
+    /// succeeds and the entry is whole.
+    #[test]
+    fn concurrent_index_records_all_succeed() {
+        let dir = std::env::temp_dir().join(format!("shieldc-index-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let idx = dir.join("0123abcd");
+        let name = "grid4x4-0123456789abcdef.shield";
+        std::thread::scope(|s| {
+            for _ in 0..8 {
+                s.spawn(|| {
+                    for _ in 0..300 {
+                        write_index(&idx, name).unwrap();
+                    }
+                });
+            }
+        });
+        assert_eq!(std::fs::read_to_string(&idx).unwrap(), name);
+        // No temporary file is left behind.
+        let left: Vec<_> = std::fs::read_dir(&dir).unwrap().flatten().collect();
+        assert_eq!(left.len(), 1, "{left:?}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

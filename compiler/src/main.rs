@@ -496,7 +496,7 @@ fn run(cli: Cli) -> Result<(), Fail> {
                 let sc = load_scenario(scenario.as_deref().expect("clap requires one"))?;
                 shieldc::plot::scenario_svg(&t, &sc).map_err(Fail::Other)?
             };
-            write_atomic_file(&out, svg.as_bytes())
+            shieldc::build::write_file_atomic(&out, svg.as_bytes())
                 .map_err(|e| Fail::Other(format!("{}: {e}", out.display())))?;
             say!("{}", out.display());
             Ok(())
@@ -542,10 +542,4 @@ fn run(cli: Cli) -> Result<(), Fail> {
             Ok(())
         }
     }
-}
-
-fn write_atomic_file(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let tmp = path.with_extension("svg.tmp");
-    std::fs::write(&tmp, bytes)?;
-    std::fs::rename(&tmp, path)
 }

@@ -523,3 +523,45 @@ fn write_atomic_writes_dedups_and_replaces() {
     assert!(TableFile::open(&empty).is_err());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Builds of the same spec into the same fresh directory at the same time
+/// (cargo runs test binaries side by side, and the learner's tests build
+/// the default table on first use) all succeed and agree: each writes its
+/// index record through a temporary file of its own. (With one temporary
+/// name for all, a build found its file renamed away by another and
+/// failed: seen once in CI.)
+#[test]
+fn concurrent_builds_of_one_spec_all_succeed() {
+    use shieldc::build;
+    use shieldc::compile::CompileConfig;
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/grid4x4.toml");
+    let spec = shieldc::spec::load_spec(&path).unwrap();
+    for round in 0..1 {
+        let dir =
+            std::env::temp_dir().join(format!("shieldc-concurrent-{}-{round}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let barrier = std::sync::Barrier::new(6);
+        let built: Vec<_> = std::thread::scope(|s| {
+            let hs: Vec<_> = (0..6)
+                .map(|_| {
+                    s.spawn(|| {
+                        barrier.wait();
+                        build::build(&spec, &CompileConfig::default(), &dir, &|| {})
+                    })
+                })
+                .collect();
+            hs.into_iter().map(|h| h.join().unwrap()).collect()
+        });
+        let built: Vec<_> = built
+            .into_iter()
+            .map(|b| b.unwrap_or_else(|e| panic!("round {round}: {e}")))
+            .collect();
+        assert!(built
+            .iter()
+            .all(|b| b.path == built[0].path && b.hash == built[0].hash));
+        // The index names the table: the next build computes nothing.
+        let again = build::build(&spec, &CompileConfig::default(), &dir, &|| {}).unwrap();
+        assert!(again.existed && again.path == built[0].path);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
