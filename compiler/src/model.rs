@@ -230,19 +230,11 @@ pub fn controller<S: Scalar>(
     // Products cost most on Taylor models (the reach engine evaluates this
     // on them three ways per step): each is written once, and operands
     // used again are passed by reference (`Scalar`).
-    let Trig {
-        sphi,
-        cphi,
-        sth,
-        cth,
-        spsi,
-        cpsi,
-    } = tr;
-    let cphi_sth = *cphi * sth;
+    let cphi_sth = tr.cphi * &tr.sth;
     let b3 = [
-        cphi_sth * cpsi + *sphi * spsi,
-        cphi_sth * spsi - *sphi * cpsi,
-        *cphi * cth,
+        cphi_sth * &tr.cpsi + tr.sphi * &tr.spsi,
+        cphi_sth * &tr.spsi - tr.sphi * &tr.cpsi,
+        tr.cphi * &tr.cth,
     ];
     // MODEL.md's `kp_z <b3, e_r> + kd_z <b3, e_v>` as one inner product
     // (it is linear in its second argument).
@@ -274,20 +266,13 @@ pub fn plant<S: Scalar>(
         g_over_m * &b3[1],
         g_over_m * &b3[2] - S::cst(G),
     ];
-    let Trig {
-        sphi,
-        cphi,
-        sth,
-        cth,
-        ..
-    } = tr;
     // `W omega` with its common factor: rows 1 and 3 of `W` are `tan theta`
     // and `1 / cos theta` times `[0, sin phi, cos phi]`, so one quotient
     // serves both (and no `tan theta` is formed).
-    let w = (*sphi * &omega[1] + *cphi * &omega[2]) / cth;
+    let w = (tr.sphi * &omega[1] + tr.cphi * &omega[2]) / &tr.cth;
     let rates = [
-        omega[0] + *sth * &w,
-        *cphi * &omega[1] - *sphi * &omega[2],
+        omega[0] + tr.sth * &w,
+        tr.cphi * &omega[1] - tr.sphi * &omega[2],
         w,
     ];
     (acc, rates)

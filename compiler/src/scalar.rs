@@ -298,11 +298,9 @@ impl<S: Scalar> Div<&Dual<S>> for Dual<S> {
                 }
             }
         }
-        Dual {
-            v: q,
-            d: self.d,
-            nz,
-        }
+        self.v = q;
+        self.nz = nz;
+        self
     }
 }
 

@@ -761,37 +761,30 @@ fn run_to_end(
     let big_t = prob.leg.duration;
     let step = tm_cfg.step;
     let t_limit = big_t + prob.settle_max;
-    let mut handoffs: Vec<u64> = Vec::new();
-    if let Some((first, every)) = cfg.handoff {
+    // The grid points at or after `first`, `first + every`, … (at most one
+    // per grid step, however dense the schedule) after the span's start.
+    let schedule = |first: f64, every: f64| -> Vec<u64> {
+        let mut ks = Vec::new();
         if first.is_finite() && every.is_finite() && every > 0.0 {
-            // At most one offer per grid step, however dense the schedule.
             let every = every.max(step);
             let mut h = first.max(0.0);
             while h < t_limit {
                 if let Some(k) = reach::grid_k_at_or_after(big_t, step, h) {
                     if k > span.start_k && reach::grid_time(big_t, step, k) < t_limit {
-                        handoffs.push(k);
+                        ks.push(k);
                     }
                 }
                 h += every;
             }
         }
-    }
-    handoffs.dedup();
+        ks.dedup();
+        ks
+    };
+    let handoffs = cfg.handoff.map_or_else(Vec::new, |(f, e)| schedule(f, e));
     // The lowering's offers pause the run too (not offered a handoff).
-    let lower = cfg.lower.filter(|l| l.from.is_finite());
+    let lower = cfg.lower;
     let mut pauses = handoffs.clone();
-    if let Some(l) = lower {
-        let mut h = l.from.max(0.0);
-        while h < t_limit {
-            if let Some(k) = reach::grid_k_at_or_after(big_t, step, h) {
-                if k > span.start_k && reach::grid_time(big_t, step, k) < t_limit {
-                    pauses.push(k);
-                }
-            }
-            h += 0.5;
-        }
-    }
+    pauses.extend(lower.map_or_else(Vec::new, |l| schedule(l.from, 0.5)));
     pauses.sort_unstable();
     pauses.dedup();
     let mut tm_cfg = *tm_cfg;
@@ -841,28 +834,20 @@ fn run_to_end(
                 return done(tail, steps, max_hw);
             }
         }
+        // Lowered once, at the first pause from `from` on where the cubic
+        // terms are small enough.
+        let cubic = (st.order() > 2).then(|| st.cubic_bound());
         let lowering = lower.filter(|l| {
-            t >= l.from && st.order() > 2 && {
-                let c = st.cubic_bound();
-                (0..9).all(|i| c[i] <= l.cubic * prob.guard[i])
-            }
+            t >= l.from && cubic.is_some_and(|c| (0..9).all(|i| c[i] <= l.cubic * prob.guard[i]))
         });
-        if let Some(lw) = lowering {
+        if let (Some(lw), Some(c)) = (lowering, cubic) {
             if let Some(l) = st.lowered(2) {
                 if std::env::var_os("SPLIT_TRACE").is_some() {
-                    let a = st.deviation_box();
-                    let c = st.cubic_bound();
                     let w: Vec<String> = (0..9)
-                        .map(|i| {
-                            format!(
-                                "{:.4}/{:.3}",
-                                c[i] / prob.guard[i],
-                                a[i].mag() / prob.guard[i]
-                            )
-                        })
+                        .map(|i| format!("{:.4}", c[i] / prob.guard[i]))
                         .collect();
                     eprintln!(
-                        "lowered at {t:.2}: cubic/box [{}] (guard units)",
+                        "lowered at {t:.2}: cubic terms [{}] (guard units)",
                         w.join(",")
                     );
                 }

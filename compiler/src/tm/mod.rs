@@ -469,7 +469,7 @@ fn try_step(
     let mut rf_tm = reference_tm_remembered(p, &prob.leg, t0, h);
     // A set of a lower order (`TmState::lowered`): the reference at that
     // order too, once, not in every operation (constant in ξ: exact).
-    let order = poly.iter().map(|t| t.d).max().unwrap_or(0) as usize;
+    let order = order_of(poly) as usize;
     if order < poly::DEG {
         rf_tm = rf_tm.map(|t| t.truncated(order));
     }
@@ -678,7 +678,7 @@ impl TmState {
     }
     /// The models' order.
     pub fn order(&self) -> u8 {
-        self.poly.iter().map(|t| t.d).max().unwrap_or(0)
+        order_of(&self.poly)
     }
     /// The set grown by the box `[-half, half]` (one error generator per
     /// component): it holds every state within `half` of one of this set
@@ -696,6 +696,11 @@ impl TmState {
         st.hull = affine::hull(&st.gens);
         Some(st)
     }
+}
+
+/// The highest order of a set's models.
+fn order_of(poly: &[Tm; 9]) -> u8 {
+    poly.iter().map(|t| t.d).max().unwrap_or(0)
 }
 
 /// The Taylor-model engine for [`reach::drive`].
