@@ -181,7 +181,12 @@ impl Opening {
         let mut sources: Vec<usize> = map.iter().map(|m| m.0).collect();
         sources.sort_unstable();
         sources.dedup();
-        let runs: Vec<_> = sources.par_iter().map(|&i| run(&boxes[i])).collect();
+        // One big-stack thread per piece for all its marks (`run_span`
+        // then runs on it).
+        let runs: Vec<_> = sources
+            .par_iter()
+            .map(|&i| tm::on_big_stack(|| run(&boxes[i])))
+            .collect();
         let marks: Vec<f64> = mark_ks
             .iter()
             .map(|&k| reach::grid_time(big_t, cfg.step, k))

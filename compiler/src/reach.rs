@@ -763,6 +763,19 @@ pub(crate) fn run_span_from_box(
             g
         })
         .collect();
+    run_span_from_zonotope(prob, cfg, gens, span)
+}
+
+/// [`run_span_from_box`] from the zero-centred zonotope `gens` (finite
+/// generators): every flight from a deviation in it at the span's start
+/// stays in the tube.
+pub(crate) fn run_span_from_zonotope(
+    prob: &FlightProblem,
+    cfg: &ReachConfig,
+    mut gens: Vec<[f64; 9]>,
+    span: &Span,
+) -> Driven {
+    reduce(&mut gens, cfg.max_generators);
     let hull = zono_hull(&gens);
     drive_span(
         prob,

@@ -874,7 +874,12 @@ fn offer(
 ) -> Option<Tube> {
     let half = st.deviation_box().map(|x| x.mag());
     let clock = std::time::Instant::now();
-    let handed = reach::run_span_from_box(prob, reach_cfg, &half, span);
+    // The set's own zonotope keeps its shear, which its box loses
+    // (measured at MODEL.md's guard: most flights hand off 0.5 s earlier).
+    let handed = match st.zonotope() {
+        Some(g) => reach::run_span_from_zonotope(prob, reach_cfg, g, span),
+        None => reach::run_span_from_box(prob, reach_cfg, &half, span),
+    };
     if std::env::var_os("SPLIT_TRACE").is_some() {
         let w: Vec<String> = (0..9)
             .map(|i| format!("{:.3}", half[i] / prob.guard[i]))

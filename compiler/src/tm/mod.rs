@@ -76,7 +76,7 @@ use crate::reach::{self, reference_over, FlightProblem, StepFail, Tube};
 use crate::scalar::Dual;
 use affine::{AGen, AffM};
 use lohner::{ERR, MR, TINY};
-pub use poly::Tm;
+pub use poly::{Tm, TmN};
 
 /// Tuning of the Taylor-model engine. Soundness does not depend on it.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -165,11 +165,12 @@ impl TauTm {
                 d: t.d,
             })
     }
-    fn model(&self) -> Tm {
-        let mut t = Tm::zero();
+    fn model<const N: usize>(&self) -> TmN<N> {
+        let mut t = TmN::<N>::zero();
         t.c[..poly::KT + 1].copy_from_slice(&self.c);
         t.r = self.r;
-        t.d = self.d;
+        // (Constant in ξ: exact at any order the storage holds.)
+        t.d = self.d.min(TmN::<N>::max_order());
         t
     }
 }
@@ -187,7 +188,12 @@ const REF_CACHE_MAX: usize = 1 << 16;
 /// which are the key), so remembering them changes nothing
 /// but time (its zero coefficients are +0 where the computed ones may be
 /// −0; every operation treats them alike).
-fn reference_tm_remembered(p: &Params, leg: &Leg, t0: f64, h: f64) -> RefPoint<Tm> {
+fn reference_tm_remembered<const N: usize>(
+    p: &Params,
+    leg: &Leg,
+    t0: f64,
+    h: f64,
+) -> RefPoint<TmN<N>> {
     use std::sync::Mutex;
     static CACHE: Mutex<Option<RefCache>> = Mutex::new(None);
     let key: RefKey = [
@@ -205,7 +211,7 @@ fn reference_tm_remembered(p: &Params, leg: &Leg, t0: f64, h: f64) -> RefPoint<T
     if let Ok(cache) = CACHE.lock() {
         if let Some((q, rf)) = cache.as_ref().and_then(|c| c.get(&key)) {
             if q == p {
-                return rf.map(|t| t.model());
+                return rf.map(|t| t.model::<N>());
             }
         }
     }
@@ -231,30 +237,37 @@ fn reference_tm_remembered(p: &Params, leg: &Leg, t0: f64, h: f64) -> RefPoint<T
             c.insert(key, (*p, compact));
         }
     }
-    rf
+    // (Constant in ξ: the same models in any storage.)
+    rf.map(|t| t.narrow::<N>(poly::DEG))
 }
 
-fn strip(x: &[Tm; 9]) -> [Tm; 9] {
+fn strip<const N: usize>(x: &[TmN<N>; 9]) -> [TmN<N>; 9] {
     x.map(|mut t| {
         t.r = Iv::point(0.0);
         t
     })
 }
 
-fn picard(p: &Params, rf: &RefPoint<Tm>, p0: &[Tm; 9], x: &[Tm; 9], h: f64) -> [Tm; 9] {
+fn picard<const N: usize>(
+    p: &Params,
+    rf: &RefPoint<TmN<N>>,
+    p0: &[TmN<N>; 9],
+    x: &[TmN<N>; 9],
+    h: f64,
+) -> [TmN<N>; 9] {
     let f = model::deviation_field(p, rf, x);
     core::array::from_fn(|i| p0[i] + f[i].integrate_tau().scale_h(h))
 }
 
 /// [`picard`] on the polynomial parts (`poly::Guess`): the same
 /// polynomials, remainders zero.
-fn guess_picard(
+fn guess_picard<const N: usize>(
     p: &Params,
-    rf: &RefPoint<poly::Guess<{ poly::NC }>>,
-    p0: &[Tm; 9],
-    x: &[Tm; 9],
+    rf: &RefPoint<poly::Guess<N>>,
+    p0: &[TmN<N>; 9],
+    x: &[TmN<N>; 9],
     h: f64,
-) -> [Tm; 9] {
+) -> [TmN<N>; 9] {
     let xg = x.map(|t| poly::Guess::of(&t));
     let f = model::deviation_field(p, rf, &xg);
     strip(&core::array::from_fn(|i| {
@@ -262,8 +275,8 @@ fn guess_picard(
     }))
 }
 
-impl Tm {
-    fn scale_h(self, h: f64) -> Tm {
+impl<const N: usize> TmN<N> {
+    fn scale_h(self, h: f64) -> TmN<N> {
         crate::scalar::Scalar::scale(self, h)
     }
 }
@@ -279,15 +292,15 @@ pub fn tm_step(p: &Params, rf: &RefPoint<Tm>, p0: &[Tm; 9], h: f64) -> Option<[T
 /// remainder at the fixed point of `W = w₀ + hj W` instead of growing it
 /// from `w₀` (the remainders of the components feed each other through
 /// the field: position's through velocity's, and so on).
-pub fn tm_step_guided(
+pub fn tm_step_guided<const N: usize>(
     p: &Params,
-    rf: &RefPoint<Tm>,
-    p0: &[Tm; 9],
+    rf: &RefPoint<TmN<N>>,
+    p0: &[TmN<N>; 9],
     h: f64,
     hj: Option<&lohner::M9>,
     hint: Option<&[Iv; 9]>,
-    prev: Option<&[Tm; 9]>,
-) -> Option<[Tm; 9]> {
+    prev: Option<&[TmN<N>; 9]>,
+) -> Option<[TmN<N>; 9]> {
     // Each application fixes one more power of τ (x₀ = P_k is right to
     // τ⁰), so after KT the kept polynomial is the fixed point up to
     // rounding; more iterations only cost (measured: identical tubes).
@@ -349,14 +362,14 @@ pub fn tm_step_guided(
 /// quarter to `winf`, for the polynomial `x`: `x` with the remainder `d =
 /// range(Φ(x + winf) − x)` if `d ⊆ winf`; otherwise `None`, and `w` is the
 /// next candidate `hull(d, winf)`.
-fn validate(
+fn validate<const N: usize>(
     p: &Params,
-    rf: &RefPoint<Tm>,
-    p0: &[Tm; 9],
-    x: &[Tm; 9],
+    rf: &RefPoint<TmN<N>>,
+    p0: &[TmN<N>; 9],
+    x: &[TmN<N>; 9],
     h: f64,
     w: &mut [Iv; 9],
-) -> Option<[Tm; 9]> {
+) -> Option<[TmN<N>; 9]> {
     let winf: [Iv; 9] = core::array::from_fn(|i| {
         let m = w[i].mag();
         w[i] + Iv::sym(0.25 * m + 1e-13)
@@ -389,11 +402,11 @@ fn validate(
 /// coefficients, at `cfg.jacobian_order`), kept affine in `ξ` or as ranges
 /// (`cfg.affine_errors`), and entrywise never looser than the interval
 /// Jacobian `jac_iv` over the a-priori box (`jac0` its midpoint–radius form).
-fn tm_jacobian<const N: usize>(
+fn tm_jacobian<const N: usize, const S: usize>(
     p: &Params,
     cfg: &TmConfig,
-    rf_tm: &RefPoint<Tm>,
-    x: &[Tm; 9],
+    rf_tm: &RefPoint<TmN<S>>,
+    x: &[TmN<S>; 9],
     zstep: &[f64; 9],
     jac_iv: &[[Iv; 9]; 9],
     jac0: &MR,
@@ -440,33 +453,33 @@ fn tm_jacobian<const N: usize>(
     }
 }
 
-struct StepOut {
+struct StepOut<const N: usize> {
     step: TubeStep,
-    poly: [Tm; 9],
+    poly: [TmN<N>; 9],
     gens: Vec<AGen>,
     /// The flow's validated model over the step.
-    flow: [Tm; 9],
+    flow: [TmN<N>; 9],
 }
 
 #[allow(clippy::too_many_arguments)]
-fn try_step(
+fn try_step<const N: usize>(
     prob: &FlightProblem,
     cfg: &TmConfig,
-    poly: &[Tm; 9],
+    poly: &[TmN<N>; 9],
     gens: &[AGen],
     hull: &[f64; 9],
     t0: f64,
     t1: f64,
     hint: Option<&[Iv; 9]>,
-    prev: Option<&[Tm; 9]>,
-) -> Result<StepOut, StepFail> {
+    prev: Option<&[TmN<N>; 9]>,
+) -> Result<StepOut<N>, StepFail> {
     let p = &prob.params;
     // Sterbenz: t1 - t0 is exact when t0 = 0 or t1 ≤ 2 t0.
     if !(t0 == 0.0 || t1 <= 2.0 * t0) || t1 <= t0 {
         return Err(StepFail::Diverged);
     }
     let h = t1 - t0;
-    let mut rf_tm = reference_tm_remembered(p, &prob.leg, t0, h);
+    let mut rf_tm = reference_tm_remembered::<N>(p, &prob.leg, t0, h);
     // A set of a lower order (`TmState::lowered`): the reference at that
     // order too, once, not in every operation (constant in ξ: exact).
     let order = order_of(poly) as usize;
@@ -504,10 +517,11 @@ fn try_step(
         // t0 + hτ, in x(ξ, τ) + [Y]|z| ⊆ x(ξ, τ) + zstep: evaluate D_e F on
         // that Taylor model (forward-mode AD over Tm): an enclosure of the
         // Jacobian along every such solution, pointwise in ξ.
-        if cfg.jacobian_order >= 3 {
-            tm_jacobian::<{ poly::NC }>(p, cfg, &rf_tm, &x, &zstep, &jac_iv, &jac0)?
-        } else {
-            tm_jacobian::<{ poly::NC2 }>(p, cfg, &rf_tm, &x, &zstep, &jac_iv, &jac0)?
+        // (In the smallest storage that holds the Jacobian's order.)
+        match cfg.jacobian_order {
+            3.. => tm_jacobian::<{ poly::NC }, N>(p, cfg, &rf_tm, &x, &zstep, &jac_iv, &jac0)?,
+            2 => tm_jacobian::<{ poly::NC2 }, N>(p, cfg, &rf_tm, &x, &zstep, &jac_iv, &jac0)?,
+            _ => tm_jacobian::<{ poly::NC1 }, N>(p, cfg, &rf_tm, &x, &zstep, &jac_iv, &jac0)?,
         }
     } else {
         aff_of_mr(&jac0)
@@ -529,7 +543,7 @@ fn try_step(
         return Err(StepFail::Diverged);
     }
     // Step end: polynomial part and fresh remainder.
-    let mut new_poly = [Tm::zero(); 9];
+    let mut new_poly = [TmN::<N>::zero(); 9];
     let mut fresh = [0.0f64; 9];
     for i in 0..9 {
         let xe = x[i].at_tau_one();
@@ -588,7 +602,7 @@ fn aff_of_mr(m: &MR) -> AffM {
 }
 
 /// Deviation box at a step end: `range(P) + box(Z)`.
-pub fn deviation_box(poly: &[Tm; 9], hull: &[f64; 9]) -> [Iv; 9] {
+pub fn deviation_box<const N: usize>(poly: &[TmN<N>; 9], hull: &[f64; 9]) -> [Iv; 9] {
     core::array::from_fn(|i| poly[i].range() + Iv::sym(hull[i]))
 }
 
@@ -605,8 +619,8 @@ pub fn tube(prob: &FlightProblem, cfg: &TmConfig) -> Tube {
 /// zonotope. Plain data, so a flight can be paused at a grid point and
 /// resumed (`split`).
 #[derive(Clone, Debug)]
-pub struct TmState {
-    poly: [Tm; 9],
+pub struct TmState<const N: usize = { poly::NC }> {
+    poly: [TmN<N>; 9],
     gens: Vec<AGen>,
     /// Box hull of the error zonotope, kept in step with `gens`.
     hull: [f64; 9],
@@ -629,10 +643,6 @@ impl TmState {
             gens: Vec::new(),
             hull: [0.0; 9],
         }
-    }
-    /// A box enclosing the set: `range(P) + box(Z)`.
-    pub fn deviation_box(&self) -> [Iv; 9] {
-        deviation_box(&self.poly, &self.hull)
     }
     /// The set's image under the mirror `x ↦ s ⊙ x` (`s` a vector of
     /// signs): exact, the signs of its rows flipped.
@@ -672,13 +682,53 @@ impl TmState {
         }
         st.widened(&half)
     }
+    /// Zero-centred zonotope generators enclosing the set, for the
+    /// first-order engine: the models' linear parts exactly (one generator
+    /// per `ξ_j`), the constant part and the middle of the rest's range as
+    /// one generator (its factor 1 is in `[-1, 1]`), the rest's radius
+    /// (higher terms, remainders) as one axis generator per component, and
+    /// the error zonotope's `g` parts as they are, their `G ξ` parts
+    /// bounded by `|G| 1` into the axis generators. Keeping the set's shear
+    /// is what the box hull loses. `None` if something is not finite.
+    pub fn zonotope(&self) -> Option<Vec<[f64; 9]>> {
+        let mut lin = [[0.0f64; 9]; 9];
+        let mut centre = [0.0f64; 9];
+        let mut axis = [0.0f64; 9];
+        for i in 0..9 {
+            let mut rest = self.poly[i];
+            for j in 0..9 {
+                lin[j][i] = rest.coef(1 + j, 0);
+                rest.set_coef(1 + j, 0, 0.0);
+            }
+            let c0 = rest.coef(0, 0);
+            rest.set_coef(0, 0, 0.0);
+            let tot = Iv::point(c0) + rest.range();
+            let m = tot.mid();
+            centre[i] = m;
+            axis[i] = (tot.hi - m).max(m - tot.lo).next_up();
+        }
+        let mut gens: Vec<[f64; 9]> = lin.to_vec();
+        gens.push(centre);
+        for g in &self.gens {
+            for i in 0..9 {
+                let gx: f64 = g.gx.row(i).iter().map(|x| x.abs()).sum();
+                axis[i] = (axis[i] + gx * (1.0 + ERR) + TINY).next_up();
+            }
+            gens.push(g.g);
+        }
+        for (i, &a) in axis.iter().enumerate() {
+            let mut g = [0.0; 9];
+            g[i] = a;
+            gens.push(g);
+        }
+        gens.retain(|g| g.iter().any(|&x| x != 0.0));
+        gens.iter()
+            .all(|g| g.iter().all(|x| x.is_finite()))
+            .then_some(gens)
+    }
     /// Bound of each component's terms above order 2.
     pub fn cubic_bound(&self) -> [f64; 9] {
         core::array::from_fn(|i| self.poly[i].above_order(2).mag())
-    }
-    /// The models' order.
-    pub fn order(&self) -> u8 {
-        order_of(&self.poly)
     }
     /// The set grown by the box `[-half, half]` (one error generator per
     /// component): it holds every state within `half` of one of this set
@@ -698,24 +748,44 @@ impl TmState {
     }
 }
 
+impl<const N: usize> TmState<N> {
+    /// A box enclosing the set: `range(P) + box(Z)`.
+    pub fn deviation_box(&self) -> [Iv; 9] {
+        deviation_box(&self.poly, &self.hull)
+    }
+    /// The models' order.
+    pub fn order(&self) -> u8 {
+        order_of(&self.poly)
+    }
+    /// The same set with its models in storage of `M` coefficients (exact
+    /// if `M` holds the set's order, as [`run_span`] picks it).
+    fn stored<const M: usize>(&self) -> TmState<M> {
+        TmState {
+            poly: core::array::from_fn(|i| self.poly[i].narrow::<M>(poly::DEG)),
+            gens: self.gens.clone(),
+            hull: self.hull,
+        }
+    }
+}
+
 /// The highest order of a set's models.
-fn order_of(poly: &[Tm; 9]) -> u8 {
+fn order_of<const N: usize>(poly: &[TmN<N>; 9]) -> u8 {
     poly.iter().map(|t| t.d).max().unwrap_or(0)
 }
 
 /// The Taylor-model engine for [`reach::drive`].
-struct TmEngine<'a, 'o> {
+struct TmEngine<'a, 'o, const N: usize> {
     prob: &'a FlightProblem,
     cfg: &'a TmConfig,
-    st: TmState,
+    st: TmState<N>,
     obs: Observer<'o>,
     /// The last step's length and flow: its remainder is the first
     /// candidate for the next step of the same length, and the flow
     /// continued its first guess (`tm_step_guided`).
-    last: Option<(f64, [Tm; 9])>,
+    last: Option<(f64, [TmN<N>; 9])>,
 }
 
-impl reach::Integrator for TmEngine<'_, '_> {
+impl<const N: usize> reach::Integrator for TmEngine<'_, '_, N> {
     fn step(&mut self, t0: f64, t1: f64) -> Result<TubeStep, StepFail> {
         let cfg = self.cfg;
         let st = &mut self.st;
@@ -758,18 +828,31 @@ impl reach::Integrator for TmEngine<'_, '_> {
 /// committed.
 const STACK: usize = 256 << 20;
 
+std::thread_local! {
+    /// Whether this thread is one of [`on_big_stack`]'s.
+    static BIG_STACK: core::cell::Cell<bool> = const { core::cell::Cell::new(false) };
+}
+
 /// Runs `f` on a thread of its own with [`STACK`] bytes of stack, so that
 /// any caller's thread can use the engine; a tube takes seconds, the spawn
 /// microseconds. (If no thread can be had it runs on the caller's.) A panic
-/// in `f` is passed on.
+/// in `f` is passed on. On such a thread already (a subdivided flight runs
+/// its pieces' spans from one), `f` runs there: a new thread's stack is
+/// fresh memory, and faulting its pages in took 6% of a flight.
 pub(crate) fn on_big_stack<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    if BIG_STACK.with(|b| b.get()) {
+        return f();
+    }
     let mut f = Some(f);
     let spawned = std::thread::scope(|s| {
         let f = &mut f;
         std::thread::Builder::new()
             .name("tm-tube".into())
             .stack_size(STACK)
-            .spawn_scoped(s, move || f.take().map(|f| f()))
+            .spawn_scoped(s, move || {
+                BIG_STACK.with(|b| b.set(true));
+                f.take().map(|f| f())
+            })
             .ok()
             .map(|h| h.join())
     });
@@ -853,17 +936,34 @@ pub(crate) fn run_span(
     st: TmState,
     span: &reach::Span,
 ) -> (reach::Driven, TmState) {
-    on_big_stack(move || {
-        let mut eng = TmEngine {
-            prob,
-            cfg,
-            st,
-            obs: &mut |_, _, _| {},
-            last: None,
-        };
-        let out = reach::drive_span(prob, cfg.step, 8, span, &mut eng);
-        (out, eng.st)
+    // In the smallest storage that holds the set's order: a model of
+    // order 2 in order-3 storage cost nearly as much as one of order 3
+    // (every copy and fill is of the whole storage): 1.54 against 1.80 ms
+    // per step, and 0.95 ms in its own (same bits).
+    on_big_stack(move || match st.order() {
+        3.. => run_span_in(prob, cfg, st, span),
+        2 => run_span_in::<{ poly::NC2 }>(prob, cfg, st.stored(), span),
+        _ => run_span_in::<{ poly::NC1 }>(prob, cfg, st.stored(), span),
     })
+}
+
+/// [`run_span`] with the set in storage of `N` coefficients (on the
+/// caller's stack).
+fn run_span_in<const N: usize>(
+    prob: &FlightProblem,
+    cfg: &TmConfig,
+    st: TmState<N>,
+    span: &reach::Span,
+) -> (reach::Driven, TmState) {
+    let mut eng = TmEngine {
+        prob,
+        cfg,
+        st,
+        obs: &mut |_, _, _| {},
+        last: None,
+    };
+    let out = reach::drive_span(prob, cfg.step, 8, span, &mut eng);
+    (out, eng.st.stored())
 }
 
 #[cfg(test)]
@@ -962,5 +1062,129 @@ mod tests {
         }
         // The bound is not vacuous: the sampled gaps come near it.
         assert!(worst > 0.1, "{worst}");
+    }
+
+    /// A quarter box of `(0, 1)` at MODEL.md's guard, 0.3 s in (the cubic
+    /// terms and the error zonotope have grown).
+    fn set_at_0_3s() -> (FlightProblem, TmConfig, TmState, u64) {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../scenarios/grid4x4-thesis-guard.toml");
+        let spec = crate::spec::load_spec(&path).unwrap();
+        let mut prob = crate::compile::flight_problem(&spec, [0, 1]);
+        prob.guard = prob.guard.map(|g| 0.25 * g);
+        let cfg = TmConfig {
+            step: 0.015,
+            ..TmConfig::default()
+        };
+        let init = InitBox {
+            lo: prob.guard.map(|g| -g),
+            hi: prob.guard,
+        };
+        let k = reach::grid_k_at_or_after(prob.leg.duration, cfg.step, 0.3).unwrap();
+        let span = reach::Span {
+            start_k: 0,
+            start_t: 0.0,
+            pause_k: Some(k),
+            min_end: 0.0,
+        };
+        let (out, st) = run_span(&prob, &cfg, TmState::from_box(&init), &span);
+        assert!(matches!(out, reach::Driven::Paused { .. }));
+        assert!(st.gens.len() > 20 && st.order() == 3);
+        (prob, cfg, st, k)
+    }
+
+    /// Sampled states of a set (its models at `ξ`, each error generator
+    /// at ±1) lie in its zonotope (`TmState::zonotope`): in no direction
+    /// does one reach past the zonotope's support `Σ |v · g|`. With the
+    /// linear part's generators 2% shorter, some do: the shear is carried
+    /// exactly, not boxed.
+    #[test]
+    fn a_set_is_inside_its_zonotope() {
+        use rand::{Rng, SeedableRng};
+        let (_, _, st, _) = set_at_0_3s();
+        let z = st.zonotope().unwrap();
+        let support = |v: &[f64; 9], shrink: f64| -> f64 {
+            z.iter()
+                .enumerate()
+                .map(|(n, g)| {
+                    let s = if n < 9 { shrink } else { 1.0 };
+                    (0..9).map(|i| v[i] * g[i] * s).sum::<f64>().abs()
+                })
+                .sum()
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let mut dirs: Vec<[f64; 9]> = (0..9)
+            .map(|i| core::array::from_fn(|j| if i == j { 1.0 } else { 0.0 }))
+            .collect();
+        dirs.extend((0..200).map(|_| core::array::from_fn(|_| rng.random_range(-1.0..=1.0))));
+        let (mut outside_shrunk, mut worst) = (0usize, 0.0f64);
+        for n in 0..3000 {
+            let xi: [f64; 9] = core::array::from_fn(|_| match n % 3 {
+                0 => rng.random_range(-1.0..=1.0),
+                _ => [-1.0, 1.0][rng.random_range(0..2)],
+            });
+            let mut x: [f64; 9] = core::array::from_fn(|i| st.poly[i].eval(&xi, 0.0));
+            for g in &st.gens {
+                let e = [-1.0, 1.0][rng.random_range(0..2)];
+                for i in 0..9 {
+                    let gx: f64 = (0..9).map(|k| g.gx[(i, k)] * xi[k]).sum();
+                    x[i] += e * (g.g[i] + gx);
+                }
+            }
+            let v = &dirs[n % dirs.len()];
+            let vx: f64 = (0..9).map(|i| v[i] * x[i]).sum();
+            let sup = support(v, 1.0);
+            assert!(
+                vx.abs() <= sup * (1.0 + 1e-12),
+                "sample {n}: {vx} past {sup}"
+            );
+            worst = worst.max(vx.abs() / sup);
+            outside_shrunk += (vx.abs() > support(v, 0.98)) as usize;
+        }
+        assert!(
+            outside_shrunk > 0,
+            "the linear part is not what holds the samples"
+        );
+        assert!(worst > 0.9, "the zonotope is loose: {worst}");
+    }
+
+    /// A set of order 2 or 1 runs in the smaller storage `run_span` picks
+    /// for it exactly as in the order-3 storage: the same tube steps and
+    /// the same set at the end, bit for bit.
+    #[test]
+    fn a_set_runs_alike_in_any_storage_that_holds_it() {
+        let (prob, cfg, st, k) = set_at_0_3s();
+        for (d, jac) in [(2, 2), (1, 1)] {
+            let low = st.lowered(d).unwrap();
+            let cfg = TmConfig {
+                jacobian_order: jac,
+                ..cfg
+            };
+            let span = reach::Span {
+                start_k: k,
+                start_t: reach::grid_time(prob.leg.duration, cfg.step, k),
+                pause_k: Some(k + 20),
+                min_end: 0.0,
+            };
+            let (small, s_end) = run_span(&prob, &cfg, low.clone(), &span);
+            let (big, b_end) =
+                on_big_stack(|| run_span_in::<{ poly::NC }>(&prob, &cfg, low, &span));
+            let steps = |d: &reach::Driven| match d {
+                reach::Driven::Paused { steps, .. } => steps.clone(),
+                reach::Driven::Done(t) => panic!("order {d:?} ended: {:?}", t.status),
+            };
+            let (a, b) = (steps(&small), steps(&big));
+            assert_eq!(a.len(), 20);
+            for (x, y) in a.iter().zip(&b) {
+                let bits = |s: &TubeStep| (s.lo.map(f64::to_bits), s.hi.map(f64::to_bits));
+                assert_eq!(bits(x), bits(y), "order {d}");
+            }
+            let bx = |s: &TmState| s.deviation_box().map(|v| (v.lo.to_bits(), v.hi.to_bits()));
+            assert_eq!(bx(&s_end), bx(&b_end), "order {d}");
+            assert_eq!(
+                (s_end.order(), s_end.gens.len()),
+                (b_end.order(), b_end.gens.len())
+            );
+        }
     }
 }

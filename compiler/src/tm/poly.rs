@@ -271,6 +271,8 @@ pub struct TmN<const N: usize> {
 pub type Tm = TmN<NC>;
 /// Coefficients of a model of order ≤ 2.
 pub const NC2: usize = binom(NX + 2, 2) * (KT + 1);
+/// Coefficients of a model of order ≤ 1.
+pub const NC1: usize = binom(NX + 1, 1) * (KT + 1);
 /// Models of order ≤ 2 (a quarter of the size of [`Tm`]): the Jacobian's,
 /// whose `Dual` values are ten models each, so that size is most of their
 /// cost.
@@ -299,6 +301,11 @@ impl<const N: usize> TmN<N> {
         assert!(nm(d) * (KT + 1) == N, "storage is not a whole order");
         d
     };
+
+    /// The highest order this storage holds.
+    pub const fn max_order() -> u8 {
+        Self::DMAX
+    }
 
     pub fn zero() -> Self {
         TmN {
