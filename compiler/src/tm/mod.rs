@@ -794,9 +794,13 @@ impl<const N: usize> reach::Integrator for TmEngine<'_, '_, N> {
             .as_ref()
             .filter(|l| (l.0 - (t1 - t0)).abs() <= 1e-9 * l.0);
         let hint = last.map(|l| l.1.map(|t| t.r));
-        // The last flow continued is the next step's first guess only if
-        // the steps are equally long (exactly: `τ` shifts by one).
-        let prev = last.filter(|l| l.0 == t1 - t0).map(|l| &l.1);
+        // The last flow continued is the next step's first guess if the
+        // steps are as long (`τ` shifts by one). Within rounding, not
+        // exactly: the grid's step ends `k T / n` give lengths that differ
+        // in the last bits, and exact equality left 43% of `(1, 1)`'s
+        // steps without it (the guess needs no rigour: the validation has
+        // it all).
+        let prev = last.map(|l| &l.1);
         let out = try_step(
             self.prob,
             cfg,
