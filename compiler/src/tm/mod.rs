@@ -117,27 +117,42 @@ impl Default for TmConfig {
 /// The reference and feed-forward over `t = t0 + h τ`, `τ ∈ [0, 1]`, as
 /// Taylor models in `τ`. Requires `t0 + h ≤ T` or `t0 ≥ T`.
 pub fn reference_tm(p: &Params, leg: &Leg, t0: f64, h: f64) -> RefPoint<Tm> {
+    reference_tau(p, leg, t0, h).map(|t| lift(&t))
+}
+
+/// [`reference_tm`] in the storage of models in `τ` alone, which is what
+/// its models are (its compositions expand to order 3 all the same,
+/// `TmN::compose_order`): 1/220 of the space, and the arithmetic on
+/// them nearly free (in order-3 storage every operation filled and copied
+/// 7 KB: 0.28 ms per step of a set whose steps no other set takes).
+fn reference_tau(p: &Params, leg: &Leg, t0: f64, h: f64) -> RefPoint<poly::Tm0> {
+    reference_in(p, leg, t0, h)
+}
+
+/// The reference's models computed in storage of `N` coefficients.
+fn reference_in<const N: usize>(p: &Params, leg: &Leg, t0: f64, h: f64) -> RefPoint<TmN<N>> {
+    type T<const N: usize> = TmN<N>;
     let big_t = leg.duration;
     let u = if t0 >= big_t {
-        Tm::constant(1.0)
+        T::<N>::constant(1.0)
     } else {
         let a = Iv::point(t0) / Iv::point(big_t);
         let b = Iv::point(h) / Iv::point(big_t);
-        let mut u = Tm::tau(a.mid(), b.mid());
+        let mut u = T::<N>::tau(a.mid(), b.mid());
         // (a - mid a) + (b - mid b) τ, τ ∈ [0, 1].
         let rb = b - Iv::point(b.mid());
         u.r = (a - Iv::point(a.mid())) + Iv::new(rb.lo.min(0.0), rb.hi.max(0.0));
         u
     };
     let s = model::septic(u);
-    let tt = Tm::constant(big_t);
-    let mut pos = [Tm::zero(); 3];
+    let tt = T::<N>::constant(big_t);
+    let mut pos = [T::<N>::zero(); 3];
     let mut vel = pos;
     let mut acc = pos;
     let mut jerk = pos;
     for i in 0..3 {
-        let dl = Tm::from_iv(Iv::point(leg.r1[i]) - Iv::point(leg.r0[i]));
-        pos[i] = Tm::from_iv(Iv::point(leg.r0[i])) + dl * s[0];
+        let dl = T::<N>::from_iv(Iv::point(leg.r1[i]) - Iv::point(leg.r0[i]));
+        pos[i] = T::<N>::from_iv(Iv::point(leg.r0[i])) + dl * s[0];
         vel[i] = dl * s[1] / tt;
         acc[i] = dl * s[2] / (tt * tt);
         jerk[i] = dl * s[3] / (tt * tt * tt);
@@ -145,38 +160,18 @@ pub fn reference_tm(p: &Params, leg: &Leg, t0: f64, h: f64) -> RefPoint<Tm> {
     model::feed_forward(p, pos, vel, acc, jerk)
 }
 
-/// A Taylor model in `τ` alone (coefficients of `τ^0..τ^KT`, remainder,
-/// order): what [`reference_tm`]'s models are, in 1/200 of the space.
-#[derive(Clone, Copy)]
-struct TauTm {
-    c: [f64; poly::KT + 1],
-    r: Iv,
-    d: u8,
-}
-
-impl TauTm {
-    fn of(t: &Tm) -> Option<TauTm> {
-        t.c[poly::KT + 1..]
-            .iter()
-            .all(|&x| x == 0.0)
-            .then(|| TauTm {
-                c: core::array::from_fn(|k| t.c[k]),
-                r: t.r,
-                d: t.d,
-            })
-    }
-    fn model<const N: usize>(&self) -> TmN<N> {
-        let mut t = TmN::<N>::zero();
-        t.c[..poly::KT + 1].copy_from_slice(&self.c);
-        t.r = self.r;
-        // (Constant in ξ: exact at any order the storage holds.)
-        t.d = self.d.min(TmN::<N>::max_order());
-        t
-    }
+/// A model in `τ` alone in storage of `N` coefficients, at the highest
+/// order that holds (exact: it is constant in `ξ`).
+fn lift<const N: usize>(t: &poly::Tm0) -> TmN<N> {
+    let mut out = TmN::<N>::zero();
+    out.c[..poly::NC0].copy_from_slice(&t.c);
+    out.r = t.r;
+    out.d = TmN::<N>::max_order().min(poly::DEG as u8);
+    out
 }
 
 type RefKey = [u64; 9];
-type RefCache = std::collections::HashMap<RefKey, (Params, RefPoint<TauTm>)>;
+type RefCache = std::collections::HashMap<RefKey, (Params, RefPoint<poly::Tm0>)>;
 
 /// Most steps remembered by [`reference_tm_remembered`] (~1 KB each).
 const REF_CACHE_MAX: usize = 1 << 16;
@@ -211,34 +206,19 @@ fn reference_tm_remembered<const N: usize>(
     if let Ok(cache) = CACHE.lock() {
         if let Some((q, rf)) = cache.as_ref().and_then(|c| c.get(&key)) {
             if q == p {
-                return rf.map(|t| t.model::<N>());
+                return rf.map(|t| lift(&t));
             }
         }
     }
-    let rf = reference_tm(p, leg, t0, h);
-    // (Cached only if every model is one in τ alone, as they are.)
-    let all = std::cell::Cell::new(true);
-    let compact = rf.map(|t| {
-        TauTm::of(&t).unwrap_or_else(|| {
-            all.set(false);
-            TauTm {
-                c: [0.0; poly::KT + 1],
-                r: Iv::point(0.0),
-                d: 0,
-            }
-        })
-    });
-    if all.get() {
-        if let Ok(mut cache) = CACHE.lock() {
-            let c = cache.get_or_insert_with(RefCache::new);
-            if c.len() >= REF_CACHE_MAX {
-                c.clear();
-            }
-            c.insert(key, (*p, compact));
+    let rf = reference_tau(p, leg, t0, h);
+    if let Ok(mut cache) = CACHE.lock() {
+        let c = cache.get_or_insert_with(RefCache::new);
+        if c.len() >= REF_CACHE_MAX {
+            c.clear();
         }
+        c.insert(key, (*p, rf));
     }
-    // (Constant in ξ: the same models in any storage.)
-    rf.map(|t| t.narrow::<N>(poly::DEG))
+    rf.map(|t| lift(&t))
 }
 
 fn strip<const N: usize>(x: &[TmN<N>; 9]) -> [TmN<N>; 9] {
@@ -1005,6 +985,58 @@ mod tests {
                 &reference_tm(&q, &leg, t0, h),
             );
         }
+    }
+
+    /// The reference computed in `τ` alone (`reference_tau`) encloses the
+    /// reference at sampled times of a step, before, across and after `T`,
+    /// and is the one computed in order-3 storage (coefficients and
+    /// remainders within 1e-12 relative): its compositions expand to order
+    /// 3 although its storage is of order 0.
+    #[test]
+    fn the_reference_in_tau_alone_encloses_it_tightly() {
+        fn flat<S: Copy>(r: &RefPoint<S>) -> Vec<S> {
+            let v = std::cell::RefCell::new(Vec::new());
+            r.map(|t| v.borrow_mut().push(t));
+            v.into_inner()
+        }
+        let p = Params::default();
+        let mut widest = 0.0f64;
+        for (r1, t0, h) in [
+            ([7.0, -3.0, 10.0], 0.0, 0.015),
+            ([7.0, -3.0, 10.0], 2.1, 0.015),
+            ([30.0, 20.0, 10.0], 5.0, 0.0075),
+            ([7.0, -3.0, 10.0], 20.0, 0.015),
+        ] {
+            let leg = Leg::new(&p, [0.0, 0.0, 10.0], r1);
+            let models = flat(&reference_tm(&p, &leg, t0, h));
+            let full = flat(&reference_in::<{ poly::NC }>(&p, &leg, t0, h));
+            for (a, b) in models.iter().zip(&full) {
+                let near = |x: f64, y: f64| (x - y).abs() <= 1e-12 * (x.abs() + y.abs()) + 1e-300;
+                assert!(a.c.iter().zip(&b.c).all(|(x, y)| near(*x, *y)));
+                assert!(
+                    near(a.r.lo, b.r.lo) && near(a.r.hi, b.r.hi),
+                    "{:?} {:?}",
+                    a.r,
+                    b.r
+                );
+            }
+            for k in 0..=20 {
+                let tau = k as f64 / 20.0;
+                let vals = flat(&model::reference(&p, &leg, t0 + h * tau));
+                assert_eq!(models.len(), vals.len());
+                for (m, &v) in models.iter().zip(&vals) {
+                    let at = m.eval(&[0.0; 9], tau);
+                    let slack = 1e-12 * (1.0 + v.abs());
+                    assert!(
+                        v >= at + m.r.lo - slack && v <= at + m.r.hi + slack,
+                        "{v} outside {at} + {:?} (t0 {t0}, tau {tau})",
+                        m.r
+                    );
+                }
+            }
+            widest = models.iter().map(|m| m.r.width()).fold(widest, f64::max);
+        }
+        assert!(widest < 1e-6, "remainders up to {widest:e}");
     }
 
     /// A set lowered to order 2 holds the set: at sampled `ξ` each

@@ -271,6 +271,10 @@ pub struct TmN<const N: usize> {
 pub type Tm = TmN<NC>;
 /// Coefficients of a model of order ≤ 2.
 pub const NC2: usize = binom(NX + 2, 2) * (KT + 1);
+/// Coefficients of a model of order 0: a function of `τ` alone.
+pub const NC0: usize = KT + 1;
+/// Models in `τ` alone (the reference's).
+pub type Tm0 = TmN<NC0>;
 /// Coefficients of a model of order ≤ 1.
 pub const NC1: usize = binom(NX + 1, 1) * (KT + 1);
 /// Models of order ≤ 2 (a quarter of the size of [`Tm`]): the Jacobian's,
@@ -606,6 +610,19 @@ impl<const N: usize> TmN<N> {
     }
 
     /// Polynomial part without its constant coefficient, remainder kept.
+    /// The order of the Taylor expansions in compositions: the model's,
+    /// or [`DEG`] for a model constant in `ξ` (whose `δ` is in `τ` alone:
+    /// the reference's models, computed in the storage of order 0 at the
+    /// accuracy in `τ` of order 3).
+    fn compose_order(&self) -> usize {
+        let n = nm(self.d) * (KT + 1);
+        if self.c[KT + 1..n].iter().all(|&x| x == 0.0) {
+            DEG
+        } else {
+            self.d as usize
+        }
+    }
+
     fn split_const(&self) -> (f64, Self) {
         let mut d = *self;
         let c0 = d.c[0];
@@ -629,7 +646,7 @@ impl<const N: usize> TmN<N> {
         let (_, d) = self.split_const();
         let dr = d.range();
         let mut pw = [d; DEG];
-        for k in 1..self.d as usize {
+        for k in 1..self.compose_order() {
             pw[k] = pw[k - 1] * d;
         }
         (pw, dr)
@@ -637,7 +654,7 @@ impl<const N: usize> TmN<N> {
 
     /// [`Self::compose`] given `self`'s [`Self::powers`].
     fn compose_on(&self, (pw, dr): &([Self; DEG], Iv), coef: impl Fn(usize, Iv) -> Iv) -> Self {
-        let n = self.d as usize;
+        let n = self.compose_order();
         let dr = *dr;
         let x0 = Iv::point(self.c[0]);
         let f1 = coef(1, x0);
@@ -1031,14 +1048,14 @@ impl<const N: usize> Guess<N> {
         let mut d = *self;
         d.0.c[0] = 0.0;
         let mut pw = [d; DEG];
-        for k in 1..self.0.d as usize {
+        for k in 1..self.0.compose_order() {
             pw[k] = pw[k - 1] * d;
         }
         pw
     }
 
     fn compose_on(&self, pw: &[Self; DEG], coef: impl Fn(usize, Iv) -> Iv) -> Self {
-        let n = self.0.d as usize;
+        let n = self.0.compose_order();
         let x0 = Iv::point(self.0.c[0]);
         let mut out = pw[0].scale(coef(1, x0).mid());
         for k in 2..=n {
