@@ -773,7 +773,8 @@ impl<const N: usize> reach::Integrator for TmEngine<'_, '_, N> {
             .last
             .as_ref()
             .filter(|l| (l.0 - (t1 - t0)).abs() <= 1e-9 * l.0);
-        let hint = last.map(|l| l.1.map(|t| t.r));
+        // (The remainders alone: mapping the array would copy its models.)
+        let hint = last.map(|l| core::array::from_fn(|i| l.1[i].r));
         // The last flow continued is the next step's first guess if the
         // steps are as long (`τ` shifts by one). Within rounding, not
         // exactly: the grid's step ends `k T / n` give lengths that differ
