@@ -117,7 +117,7 @@ impl Default for TmConfig {
 /// The reference and feed-forward over `t = t0 + h τ`, `τ ∈ [0, 1]`, as
 /// Taylor models in `τ`. Requires `t0 + h ≤ T` or `t0 ≥ T`.
 pub fn reference_tm(p: &Params, leg: &Leg, t0: f64, h: f64) -> RefPoint<Tm> {
-    reference_tau(p, leg, t0, h).map(|t| lift(&t))
+    reference_tau(p, leg, t0, h).map(|t| lift(&t, poly::DEG))
 }
 
 /// [`reference_tm`] in the storage of models in `τ` alone, which is what
@@ -160,13 +160,13 @@ fn reference_in<const N: usize>(p: &Params, leg: &Leg, t0: f64, h: f64) -> RefPo
     model::feed_forward(p, pos, vel, acc, jerk)
 }
 
-/// A model in `τ` alone in storage of `N` coefficients, at the highest
-/// order that holds (exact: it is constant in `ξ`).
-fn lift<const N: usize>(t: &poly::Tm0) -> TmN<N> {
+/// A model in `τ` alone in storage of `N` coefficients, at order `d` or
+/// the highest the storage holds (exact: it is constant in `ξ`).
+fn lift<const N: usize>(t: &poly::Tm0, d: usize) -> TmN<N> {
     let mut out = TmN::<N>::zero();
     out.c[..poly::NC0].copy_from_slice(&t.c);
     out.r = t.r;
-    out.d = TmN::<N>::max_order().min(poly::DEG as u8);
+    out.d = TmN::<N>::max_order().min(d.min(poly::DEG) as u8);
     out
 }
 
@@ -188,6 +188,7 @@ fn reference_tm_remembered<const N: usize>(
     leg: &Leg,
     t0: f64,
     h: f64,
+    order: usize,
 ) -> RefPoint<TmN<N>> {
     use std::sync::Mutex;
     static CACHE: Mutex<Option<RefCache>> = Mutex::new(None);
@@ -206,7 +207,7 @@ fn reference_tm_remembered<const N: usize>(
     if let Ok(cache) = CACHE.lock() {
         if let Some((q, rf)) = cache.as_ref().and_then(|c| c.get(&key)) {
             if q == p {
-                return rf.map(|t| lift(&t));
+                return rf.map(|t| lift(&t, order));
             }
         }
     }
@@ -218,7 +219,7 @@ fn reference_tm_remembered<const N: usize>(
         }
         c.insert(key, (*p, rf));
     }
-    rf.map(|t| lift(&t))
+    rf.map(|t| lift(&t, order))
 }
 
 fn strip<const N: usize>(x: &[TmN<N>; 9]) -> [TmN<N>; 9] {
@@ -459,13 +460,10 @@ fn try_step<const N: usize>(
         return Err(StepFail::Diverged);
     }
     let h = t1 - t0;
-    let mut rf_tm = reference_tm_remembered::<N>(p, &prob.leg, t0, h);
     // A set of a lower order (`TmState::lowered`): the reference at that
     // order too, once, not in every operation (constant in ξ: exact).
     let order = order_of(poly) as usize;
-    if order < poly::DEG {
-        rf_tm = rf_tm.map(|t| t.truncated(order));
-    }
+    let rf_tm = reference_tm_remembered::<N>(p, &prob.leg, t0, h, order);
     // Box containing the whole set at t0, for the error propagation.
     let prange: [Iv; 9] = core::array::from_fn(|i| poly[i].range());
     let b: [f64; 9] = core::array::from_fn(|i| (prange[i].mag() + hull[i]).next_up());
@@ -977,12 +975,12 @@ mod tests {
         let leg = Leg::new(&p, [0.0, 0.0, 10.0], [7.0, -3.0, 10.0]);
         for &(t0, h) in &[(0.0, 0.015), (0.3, 0.015), (leg.duration + 0.5, 0.0075)] {
             let fresh = reference_tm(&p, &leg, t0, h);
-            same(&reference_tm_remembered(&p, &leg, t0, h), &fresh);
-            same(&reference_tm_remembered(&p, &leg, t0, h), &fresh);
+            same(&reference_tm_remembered(&p, &leg, t0, h, poly::DEG), &fresh);
+            same(&reference_tm_remembered(&p, &leg, t0, h, poly::DEG), &fresh);
             let mut q = p;
             q.mass *= 1.5;
             same(
-                &reference_tm_remembered(&q, &leg, t0, h),
+                &reference_tm_remembered(&q, &leg, t0, h, poly::DEG),
                 &reference_tm(&q, &leg, t0, h),
             );
         }
@@ -1046,30 +1044,9 @@ mod tests {
     #[test]
     fn a_lowered_set_holds_the_set() {
         use rand::{Rng, SeedableRng};
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../scenarios/grid4x4-thesis-guard.toml");
-        let spec = crate::spec::load_spec(&path).unwrap();
-        let mut prob = crate::compile::flight_problem(&spec, [0, 1]);
         // A quarter of the box, 0.3 s into the flight: the cubic terms
         // have grown.
-        prob.guard = prob.guard.map(|g| 0.25 * g);
-        let cfg = TmConfig {
-            step: 0.015,
-            ..TmConfig::default()
-        };
-        let init = InitBox {
-            lo: prob.guard.map(|g| -g),
-            hi: prob.guard,
-        };
-        let k = reach::grid_k_at_or_after(prob.leg.duration, cfg.step, 0.3).unwrap();
-        let span = reach::Span {
-            start_k: 0,
-            start_t: 0.0,
-            pause_k: Some(k),
-            min_end: 0.0,
-        };
-        let (out, st) = run_span(&prob, &cfg, TmState::from_box(&init), &span);
-        assert!(matches!(out, reach::Driven::Paused { .. }));
+        let (_, _, st, _) = set_at_0_3s();
         let cubic = st.cubic_bound();
         assert!(cubic.iter().all(|&c| c > 0.0), "{cubic:?}");
         let low = st.lowered(2).unwrap();
