@@ -609,7 +609,6 @@ impl<const N: usize> TmN<N> {
         out
     }
 
-    /// Polynomial part without its constant coefficient, remainder kept.
     /// The order of the Taylor expansions in compositions: the model's,
     /// or [`DEG`] for a model constant in `ξ` (whose `δ` is in `τ` alone:
     /// the reference's models, computed in the storage of order 0 at the
@@ -623,6 +622,7 @@ impl<const N: usize> TmN<N> {
         }
     }
 
+    /// Polynomial part without its constant coefficient, remainder kept.
     fn split_const(&self) -> (f64, Self) {
         let mut d = *self;
         let c0 = d.c[0];
