@@ -6,7 +6,7 @@
 //! STEP=h (Taylor-model step of the subdivision), INITIAL=n (initial pieces of the whole box),
 //! REFRAME=t|none (reframing time), HANDOFF=first,every|none (handoffs to `reach`),
 //! FRAME_MERGES=0|1 (merges in the linearised flow's frame), OPENING=from,part,whole|none (`split::ShareOpening`; default: SplitConfig's),
-//! JAC_ORDER=n (`TmConfig::jacobian_order`), LOWER=from,cubic,jacobian_order|none (`SplitConfig::lower`), WIDEST=1 (prints the tube's x/y half-widths at a few times and its widest steps).
+//! JAC_ORDER=n (`TmConfig::jacobian_order`), MAX_GENS=n (`TmConfig::max_generators`), LOWER=from,cubic,jacobian_order|none (`SplitConfig::lower`), WIDEST=1 (prints the tube's x/y half-widths at a few times and its widest steps).
 //! Prints a digest of the tube's steps (bit-identical runs print the same).
 fn main() {
     let a: Vec<String> = std::env::args().collect();
@@ -76,6 +76,9 @@ fn main() {
         });
     }
     let mut tm_cfg = shieldc::tm::TmConfig::default();
+    if let Ok(v) = std::env::var("MAX_GENS") {
+        tm_cfg.max_generators = v.parse().unwrap();
+    }
     if let Ok(v) = std::env::var("JAC_ORDER") {
         tm_cfg.jacobian_order = v.parse().unwrap();
     }

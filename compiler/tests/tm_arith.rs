@@ -564,3 +564,42 @@ fn a_continued_flow_is_the_polynomial_shifted_in_tau() {
         }
     }
 }
+
+/// A model folded in `τ` (`TmN::tau_folded`, the error propagation's
+/// Jacobian inputs) encloses the model's functions at every `τ`, has no
+/// power of `τ` left, and its remainder is the exact deviation for a single
+/// term at a corner (2% less and the term at `τ = 1` escapes).
+#[test]
+fn a_model_folded_in_tau_encloses_it_at_every_tau() {
+    let mut rng = ChaCha8Rng::seed_from_u64(43);
+    for _ in 0..40 {
+        let t = random_tm(&mut rng, 0.4, 0.6, 1e-3);
+        let f = t.tau_folded();
+        for m in 0..NM {
+            for k in 1..=KT {
+                assert_eq!(f.coef(m, k), 0.0);
+            }
+        }
+        for _ in 0..200 {
+            let (xi, tau) = point(&mut rng);
+            let u = rng.random_range(0.0..=1.0);
+            // The folded model's polynomial does not depend on τ.
+            check("tau_folded", &f, &xi, 0.0, value(&t, &xi, tau, u));
+        }
+    }
+    for k in 1..=KT {
+        let m = 3; // ξ_2
+        let mut t = Tm::constant(0.0);
+        t.set_coef(m, k, 0.8);
+        let f = t.tau_folded();
+        let exact = 0.8 * (1.0 - 0.5f64.powi(k as i32));
+        assert!(
+            f.r.hi >= exact && f.r.hi <= exact * (1.0 + 1e-9),
+            "{:?}",
+            f.r
+        );
+        let xi = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let at_one = t.eval(&xi, 1.0);
+        assert!(at_one > f.eval(&xi, 0.0) + 0.98 * f.r.hi);
+    }
+}

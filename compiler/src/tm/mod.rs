@@ -393,9 +393,19 @@ fn tm_jacobian<const N: usize, const S: usize>(
     jac0: &MR,
 ) -> Result<AffM, StepFail> {
     let order = cfg.jacobian_order;
-    let rd = rf_tm.map(|t| Dual::konst(t.narrow::<N>(order)));
-    let xd: [Dual<poly::TmN<N>>; 9] =
-        core::array::from_fn(|i| Dual::var(x[i].narrow::<N>(order).add_iv(Iv::sym(zstep[i])), i));
+    // Only the Jacobian's part constant in τ is kept (`AffM::from_tms`),
+    // so its inputs are folded in τ first (`TmN::tau_folded`): products
+    // without a τ-convolution, and the same widest half-widths on the 16
+    // flights of a 4×4 build at MODEL.md's guard.
+    let rd = rf_tm.map(|t| Dual::konst(t.narrow::<N>(order).tau_folded()));
+    let xd: [Dual<poly::TmN<N>>; 9] = core::array::from_fn(|i| {
+        Dual::var(
+            x[i].narrow::<N>(order)
+                .tau_folded()
+                .add_iv(Iv::sym(zstep[i])),
+            i,
+        )
+    });
     let out = model::deviation_field(p, &rd, &xd);
     let jt: [[poly::TmN<N>; 9]; 9] = core::array::from_fn(|i| out[i].d);
     if cfg.affine_errors {

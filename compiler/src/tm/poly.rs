@@ -351,6 +351,38 @@ impl<const N: usize> TmN<N> {
         out
     }
 
+    /// The same functions as a model constant in `τ`: each row's
+    /// polynomial in `τ` replaced by its value at `τ = 1/2`, and its
+    /// deviation from that value over `τ ∈ [0, 1]` (`|τ^k − 2^{−k}| ≤ 1 −
+    /// 2^{−k}`, `|ξ^m| ≤ 1`) moved into the remainder. For what holds over
+    /// a whole step whatever `τ` (the error propagation's Jacobian), whose
+    /// products then have no `τ`-convolution.
+    pub fn tau_folded(&self) -> Self {
+        const _: () = assert!(KT == 3);
+        let mut out = *self;
+        // (The scalings by 2^{-k} are exact; TINY covers underflow.)
+        let mut dev = 0.0f64;
+        let mut terms = 0.0f64;
+        for m in 0..nm(self.d) {
+            let c: [f64; 4] = core::array::from_fn(|k| self.c[at(m, k)]);
+            if c[1] == 0.0 && c[2] == 0.0 && c[3] == 0.0 {
+                continue;
+            }
+            out.c[at(m, 0)] = c[0] + 0.5 * c[1] + 0.25 * c[2] + 0.125 * c[3];
+            out.c[at(m, 1)] = 0.0;
+            out.c[at(m, 2)] = 0.0;
+            out.c[at(m, 3)] = 0.0;
+            terms += c[0].abs() + 0.5 * c[1].abs() + 0.25 * c[2].abs() + 0.125 * c[3].abs();
+            dev += 0.5 * c[1].abs() + 0.75 * c[2].abs() + 0.875 * c[3].abs();
+        }
+        // Each new coefficient is a sum of four terms (relative error ≤
+        // γ_3 ≤ ERR of their magnitudes); `dev` and `terms` are sums of
+        // non-negative terms with one rounded product each (≤ SUM).
+        let bound = up(up(dev * (1.0 + SUM)) + up(terms * (1.0 + SUM) * ERR)) + TINY;
+        out.r = self.r + Iv::sym(bound);
+        out
+    }
+
     /// The range of the terms of `ξ`-degree above `d` (0 if none): the
     /// [`Self::poly_range`] of those rows alone.
     pub fn above_order(&self, d: usize) -> Iv {
