@@ -12,6 +12,7 @@ pub mod bench;
 pub mod bench_reach;
 pub mod build;
 pub mod compile;
+pub(crate) mod delta;
 pub mod flight;
 pub mod footprint;
 pub mod inspect;

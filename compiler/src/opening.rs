@@ -22,39 +22,39 @@
 //! of the deviation times the reference's acceleration and jerk, which
 //! grow like `t²` and `t` from the start.
 //!
-//! The bound, per piece and over each step of the hover's grid: `b ∈
-//! [D_p G](E, hull(0, P)) · P` (mean-value theorem; `E` the box of the
-//! piece's hover deviations over the step, `P` the flight's `p` over it),
-//! and with `Ā` the Metzler majorant of `D_e G` over `E + [−Ū, Ū]`
-//! (diagonal: upper bounds, elsewhere: magnitudes), `|δ|` is bounded
-//! componentwise by the solution `u` of `u' = Ā u + β` (`β = |b|`), by
-//! Müller's comparison theorem for quasimonotone systems (W. Walter,
-//! *Differential and Integral Inequalities*, 1970, §12; `D⁺|δ_i| ≤ J_ii
-//! |δ_i| + Σ_{j≠i} |J_ij| |δ_j| + |b_i|`). With `c ≥ −min Ā_ii` and
-//! `N = Ā + c I ≥ 0`, `e^{Ās} = e^{−cs} e^{Ns} ≤ e^{Nh}` for `s ∈ [0, h]`, so over
-//! the step `u ≤ e^{Nh} (u₀ + h β)` and at its end `u ≤ e^{−ch} e^{Nh} u₀ +
-//! h e^{Nh} β`. `Ū` is validated a priori: if the bound over the step is
-//! strictly inside `[−Ū, Ū]`, `δ` cannot leave it (the first exit would
-//! contradict the bound that holds up to it).
+//! The a-priori bound, per piece and over each step of the hover's
+//! (sub-)steps: `b ∈ [D_p G](E, hull(0, P)) · P` (mean-value theorem; `E`
+//! the box of the piece's hover deviations over the step, `P` the
+//! flight's `p` over it), and with `Ā` the Metzler majorant of `D_e G`
+//! over `E + [−Ū, Ū]` (diagonal: upper bounds, elsewhere: magnitudes),
+//! `|δ|` is bounded componentwise by the solution `u` of `u' = Ā u + β`
+//! (`β = |b|`), by Müller's comparison theorem for quasimonotone systems
+//! (W. Walter, *Differential and Integral Inequalities*, 1970, §12;
+//! `D⁺|δ_i| ≤ J_ii |δ_i| + Σ_{j≠i} |J_ij| |δ_j| + |b_i|`). With `c ≥
+//! −min Ā_ii` and `N = Ā + c I ≥ 0`, `e^{Ās} = e^{−cs} e^{Ns} ≤ e^{Nh}`
+//! for `s ∈ [0, h]`, so over the step `u ≤ e^{Nh} (u₀ + h β)`. `Ū` is
+//! validated a priori: if the bound over the step is strictly inside
+//! `[−Ū, Ū]`, `δ` cannot leave it (the first exit would contradict the
+//! bound that holds up to it). That bound grown over the whole opening
+//! is loose (the majorant turns the loop's negative feedback positive:
+//! `(1, 2)`'s reaches a quarter of the guard at 0.5 s, where its true
+//! difference is a few percent), so it is used only over one step, from
+//! the bound at the step's start that `delta` carries: the difference
+//! itself, affine in the piece's `ξ` plus an error zonotope, step by step
+//! along the hover's flow (`delta`'s module doc).
 //!
-//! The flight's set at the mark is then each hover piece's set grown by
-//! its bound there, and its tube up to the mark its own reference plus the
-//! piece's hover deviations plus the bound, over the pieces. For a flight
-//! with mirrors of its own (`symmetry`), only the pieces of the part of the
-//! box it computes are taken (if the tiling allows: every piece is one of
-//! them or their mirror image), and `split` closes the tube under the
-//! mirrors as for its own pieces. Sound whatever the bound's size; the
-//! thresholds only decide whether it is small enough to be worth it.
-//!
-//! The bound is not the tightest: the majorant turns the loop's negative
-//! feedback positive, so it grows about fivefold over the opening where
-//! the sampled differences stay small (measured in the tests: the largest
-//! sampled difference is within 2 times the bound in some component, and
-//! the bound of `(1, 2)` reaches a quarter of the guard at 0.5 s). In the
-//! coordinates of the real Schur form of the hover's linearisation the
-//! majorant is worse (the interval Jacobian's widths, several units over a
-//! piece, spread over every entry; tried and not kept).
+//! The flight's set at the mark is then each hover piece's set moved by
+//! the difference's affine part and grown by its zonotope
+//! (`TmState::shifted`), and its tube up to the mark its own reference
+//! plus the piece's hover deviations plus the a-priori bound, over the
+//! pieces. For a flight with mirrors of its own (`symmetry`), only the
+//! pieces of the part of the box it computes are taken (if the tiling
+//! allows: every piece is one of them or their mirror image), and `split`
+//! closes the tube under the mirrors as for its own pieces. Sound whatever
+//! the difference's size; the thresholds (on its zonotope, relative to the
+//! guard) only decide whether it is small enough to be worth it.
 
+use crate::delta::{Delta, DeltaStep, HoverStep};
 use crate::flight::TubeStep;
 use crate::interval::Iv;
 use crate::model::{self, Params, RefPoint};
@@ -63,7 +63,7 @@ use crate::scalar::Dual;
 use crate::split::{self, ShareOpening, SplitConfig};
 use crate::symmetry::SelfMirrors;
 use crate::tm::lohner::{ERR, M9, TINY};
-use crate::tm::{self, InitBox, TmConfig, TmState};
+use crate::tm::{self, FlowRecord, InitBox, TmConfig, TmState};
 use rayon::prelude::*;
 
 /// Hover grid steps between the times at which a flight may take over
@@ -80,8 +80,13 @@ pub struct Opening {
     wanted: usize,
     /// Times of the marks (the last is the reframing's).
     marks: Vec<f64>,
+    /// The main grid's step ends up to the last mark.
+    ends: Vec<f64>,
     pieces: Vec<HoverPiece>,
     states: Vec<Vec<TmState>>,
+    /// Every step's flow of each piece run, up to the last mark
+    /// (`delta`).
+    flows: Vec<Vec<HoverStep>>,
 }
 
 /// One piece of the tiling (`split::tiling`) of `Grd(origin)`.
@@ -92,9 +97,6 @@ struct HoverPiece {
     /// by `sign` (kept once per piece run: a set is ~260 KB).
     source: usize,
     sign: [f64; 9],
-    /// `(t0, t1, E)`: every hover deviation from the piece over `[t0, t1]`
-    /// lies in `E` (main grid steps, from 0 to the last mark).
-    steps: Vec<(f64, f64, [Iv; 9])>,
 }
 
 /// The opening as one flight takes it over.
@@ -115,6 +117,21 @@ pub(crate) struct FlightOpening {
     pub(crate) whole: bool,
     /// The largest bound on `|e_d − e_h|` at `t`, relative to the guard.
     pub(crate) delta_rel: f64,
+}
+
+/// A flight's difference from the hover along one piece (`Opening::delta_run`).
+struct DeltaRun {
+    /// At each mark reached, the largest half-width of the difference's
+    /// zonotope relative to the guard.
+    rel: Vec<f64>,
+    /// The mark the run was asked to reach, if it did, and the difference
+    /// there.
+    at_mark: Option<usize>,
+    delta: Option<Delta>,
+    /// The flight's tube over the steps run, and its largest x/y
+    /// half-width.
+    steps: Vec<TubeStep>,
+    max_hw: f64,
 }
 
 impl Opening {
@@ -150,11 +167,12 @@ impl Opening {
         let map = mirror_map(&boxes, SelfMirrors::of(&hover.leg))
             .unwrap_or_else(|| (0..boxes.len()).map(|i| (i, [1.0; 9])).collect());
         let p = &hover.params;
-        let run = |b: &InitBox| -> Option<(Vec<TmState>, Vec<TubeStep>)> {
+        let run = |b: &InitBox| -> Option<(Vec<TmState>, Vec<TubeStep>, Vec<FlowRecord>)> {
             let mut st = TmState::from_box(b);
             let (mut k, mut t) = (0, 0.0);
             let mut states = Vec::with_capacity(mark_ks.len());
             let mut steps = Vec::new();
+            let mut flows = Vec::new();
             for &km in &mark_ks {
                 let span = Span {
                     start_k: k,
@@ -162,7 +180,8 @@ impl Opening {
                     pause_k: Some(km),
                     min_end: 0.0,
                 };
-                let (out, at) = tm::run_span(hover, &tm_cfg, st, &span);
+                let (out, at, rec) = tm::run_span_recorded(hover, &tm_cfg, st, &span);
+                flows.extend(rec);
                 let Driven::Paused {
                     k: k1,
                     t: t1,
@@ -176,7 +195,7 @@ impl Opening {
                 states.push(at.clone());
                 (st, k, t) = (at, k1, t1);
             }
-            Some((states, steps))
+            Some((states, steps, flows))
         };
         let mut sources: Vec<usize> = map.iter().map(|m| m.0).collect();
         sources.sort_unstable();
@@ -185,7 +204,17 @@ impl Opening {
         // then runs on it).
         let runs: Vec<_> = sources
             .par_iter()
-            .map(|&i| tm::on_big_stack(|| run(&boxes[i])))
+            .map(|&i| {
+                tm::on_big_stack(|| {
+                    let (st, steps, flows) = run(&boxes[i])?;
+                    // Each step's `𝔅` for the flights' differences (`delta`).
+                    let flows: Option<Vec<HoverStep>> = flows
+                        .into_iter()
+                        .map(|r| HoverStep::of(p, &hover.guard, r))
+                        .collect();
+                    Some((st, steps, flows?))
+                })
+            })
             .collect();
         let marks: Vec<f64> = mark_ks
             .iter()
@@ -195,22 +224,14 @@ impl Opening {
             .map(|k| reach::grid_time(big_t, cfg.step, k))
             .collect();
         let mut states = Vec::with_capacity(runs.len());
-        let mut ran_steps = Vec::with_capacity(runs.len());
+        let mut flows = Vec::with_capacity(runs.len());
         for r in runs {
-            let (st, steps) = r?;
-            // On the main grid (halved sub-steps hulled into their step).
-            let steps: Vec<(f64, f64, [Iv; 9])> = on_grid(&steps, &ends)?
-                .into_iter()
-                .map(|s| {
-                    // Deviation = state − reference, both enclosed.
-                    let rf = reach::reference_over(p, &hover.leg, Iv::new(s.t0, s.t1));
-                    let xr = model::reference_state(&rf);
-                    let e = core::array::from_fn(|i| Iv::new(s.lo[i], s.hi[i]) - xr[i]);
-                    (s.t0, s.t1, e)
-                })
-                .collect();
+            let (st, steps, fl) = r?;
+            // Halved sub-steps, but every grid point a step's end (the
+            // flights' tubes are hulled onto the grid).
+            on_grid(&steps, &ends)?;
+            flows.push(fl);
             states.push(st);
-            ran_steps.push(steps);
         }
         let mut pieces = Vec::with_capacity(tiles.len());
         for ((b, path), (i, sg)) in tiles.into_iter().zip(map) {
@@ -220,10 +241,6 @@ impl Opening {
                 path,
                 source,
                 sign: sg,
-                steps: ran_steps[source]
-                    .iter()
-                    .map(|(t0, t1, e)| (*t0, *t1, mirrored(e, &sg)))
-                    .collect(),
             });
         }
         Some(Opening {
@@ -231,8 +248,10 @@ impl Opening {
             tm_cfg,
             wanted,
             marks,
+            ends,
             pieces,
             states,
+            flows,
         })
     }
 
@@ -260,47 +279,59 @@ impl Opening {
             return None;
         }
         let (chosen, images) = self.part(own);
-        // Per piece: the flight's steps and the bound at each step's end.
-        let mut runs = Vec::with_capacity(chosen.len());
-        let mut n_ok = usize::MAX;
-        for &i in &chosen {
-            let r = flight_steps(prob, &self.pieces[i].steps);
-            n_ok = n_ok.min(r.len());
-            runs.push(r);
-        }
-        // The last mark (before T) that every piece reached with a small
-        // enough bound.
         let rel = |u: &[f64; 9]| (0..9).map(|i| u[i] / prob.guard[i]).fold(0.0, f64::max);
-        let (m, n) = (0..self.marks.len())
+        // The marks a flight may take the opening over at (before T,
+        // from `share.from`), latest first, and how much of the
+        // difference may be left in its zonotope there.
+        let allowed: Vec<(usize, f64)> = (0..self.marks.len())
             .rev()
             .filter(|&m| self.marks[m] < prob.leg.duration && self.marks[m] >= share.from)
-            .find_map(|m| {
-                let n = runs[0][..n_ok]
-                    .iter()
-                    .position(|s| s.0.t1 == self.marks[m])?
-                    + 1;
+            .map(|m| {
                 let max = if m + 1 == self.marks.len() {
                     share.whole
                 } else {
                     share.part
                 };
-                runs.iter()
-                    .all(|r| rel(&r[n - 1].1) <= max)
-                    .then_some((m, n))
-            })?;
+                (m, max)
+            })
+            .collect();
+        let latest = allowed.first()?.0;
+        // Per piece: its difference run to the latest such mark (or as far
+        // as it holds), the zonotope's size at each mark.
+        // (Piece by piece, stopping once no mark can serve every piece:
+        // a flight whose difference grows too large finds out from its
+        // first piece.)
+        let mut feasible = allowed.clone();
+        let mut runs: Vec<DeltaRun> = Vec::with_capacity(chosen.len());
+        for &i in &chosen {
+            let r = self.delta_run(prob, i, latest);
+            feasible.retain(|&(m, max)| r.rel.get(m).is_some_and(|&x| x <= max));
+            if feasible.is_empty() {
+                return None;
+            }
+            runs.push(r);
+        }
+        let (m, _) = feasible[0];
         let t = self.marks[m];
         let mut max_hw = prob.guard[0].max(prob.guard[1]);
         let mut delta_rel = 0.0f64;
         let mut pieces = Vec::with_capacity(chosen.len());
         let mut parts = Vec::with_capacity(chosen.len());
-        for (&i, r) in chosen.iter().zip(&runs) {
-            let u = r[n - 1].1;
-            delta_rel = delta_rel.max(rel(&u));
+        for (&i, r) in chosen.iter().zip(runs) {
+            // (An earlier mark than the run's: run again to there.)
+            let r = if r.at_mark == Some(m) {
+                r
+            } else {
+                self.delta_run(prob, i, m)
+            };
+            let dl = r.delta.as_ref()?;
+            delta_rel = delta_rel.max(rel(dl.hull()));
             let pc = &self.pieces[i];
             let st = self.states[pc.source][m].mirrored(&pc.sign);
-            pieces.push((pc.path.clone(), st.widened(&u)?));
-            let steps: Vec<TubeStep> = r[..n].iter().map(|s| s.0.clone()).collect();
-            max_hw = r[..n].iter().map(|s| s.2).fold(max_hw, f64::max);
+            pieces.push((pc.path.clone(), st.shifted(&dl.d0, &dl.dm, &dl.gens)?));
+            let n = self.ends.iter().position(|&e| e == t)? + 1;
+            let steps = on_grid(&r.steps, &self.ends[..n])?;
+            max_hw = r.max_hw.max(max_hw);
             parts.push(steps);
         }
         let refs: Vec<&[TubeStep]> = parts.iter().map(|s| &s[..]).collect();
@@ -319,6 +350,73 @@ impl Opening {
             whole: m + 1 == self.marks.len(),
             delta_rel,
         })
+    }
+
+    /// The flight's difference from the hover along piece `i`, up to mark
+    /// `upto` or as far as its bounds hold, and the flight's tube there.
+    fn delta_run(&self, prob: &FlightProblem, i: usize, upto: usize) -> DeltaRun {
+        let pc = &self.pieces[i];
+        let p = &prob.params;
+        let mut out = DeltaRun {
+            rel: Vec::new(),
+            at_mark: None,
+            delta: None,
+            steps: Vec::new(),
+            max_hw: 0.0,
+        };
+        let mut dl = Delta::zero();
+        let mut next_mark = 0;
+        // A flight at rest (the hover itself) has `p ≡ 0`: no difference.
+        let still = prob.leg.r0 == prob.leg.r1;
+        for hs in &self.flows[pc.source] {
+            let r = &hs.rec;
+            let next = if still {
+                let hover = hs.deviations(&pc.sign);
+                Some((
+                    Delta::zero(),
+                    DeltaStep {
+                        over: [0.0; 9],
+                        hover,
+                    },
+                ))
+            } else {
+                dl.step(prob, hs, &pc.sign)
+            };
+            let Some((nd, ds)) = next else {
+                break;
+            };
+            let rf = reach::reference_over(p, &prob.leg, Iv::new(r.t0, r.t1));
+            let xr = model::reference_state(&rf);
+            let dev: [Iv; 9] = core::array::from_fn(|k| ds.hover[k] + Iv::sym(ds.over[k]));
+            let x: [Iv; 9] = core::array::from_fn(|k| xr[k] + dev[k]);
+            if !x.iter().all(|v| v.is_finite())
+                || x[2].lo < prob.z_band.0
+                || x[2].hi > prob.z_band.1
+            {
+                break;
+            }
+            out.max_hw = out.max_hw.max(dev[0].mag()).max(dev[1].mag());
+            out.steps.push(TubeStep {
+                t0: r.t0,
+                t1: r.t1,
+                lo: x.map(|v| v.lo),
+                hi: x.map(|v| v.hi),
+            });
+            dl = nd;
+            if self.marks.get(next_mark) == Some(&r.t1) {
+                let rel = (0..9)
+                    .map(|k| dl.hull()[k] / prob.guard[k])
+                    .fold(0.0, f64::max);
+                out.rel.push(rel);
+                if next_mark == upto {
+                    out.at_mark = Some(upto);
+                    out.delta = Some(dl);
+                    break;
+                }
+                next_mark += 1;
+            }
+        }
+        out
     }
 
     /// The pieces in the part of the box `own` leaves to compute (lower
@@ -401,41 +499,6 @@ fn on_grid(steps: &[TubeStep], ends: &[f64]) -> Option<Vec<TubeStep>> {
     it.next().is_none().then_some(out)
 }
 
-/// Over a hover piece's steps, for as long as every bound holds: the
-/// flight's tube step, the bound on `|δ|` at the step's end, and the
-/// largest x/y half-width there.
-fn flight_steps(
-    prob: &FlightProblem,
-    hover: &[(f64, f64, [Iv; 9])],
-) -> Vec<(TubeStep, [f64; 9], f64)> {
-    let p = &prob.params;
-    let mut u = [0.0f64; 9];
-    let mut out = Vec::with_capacity(hover.len());
-    for &(t0, t1, e) in hover {
-        let rf = reach::reference_over(p, &prob.leg, Iv::new(t0, t1));
-        let Some((over, end)) = delta_step(p, &rf, &e, &u, t0, t1) else {
-            break;
-        };
-        let xr = model::reference_state(&rf);
-        let x: [Iv; 9] = core::array::from_fn(|i| xr[i] + e[i] + Iv::sym(over[i]));
-        if !x.iter().all(|v| v.is_finite()) || x[2].lo < prob.z_band.0 || x[2].hi > prob.z_band.1 {
-            break;
-        }
-        u = end;
-        let hw = (0..2)
-            .map(|i| (e[i] + Iv::sym(u[i])).mag())
-            .fold(0.0, f64::max);
-        let step = TubeStep {
-            t0,
-            t1,
-            lo: x.map(|v| v.lo),
-            hi: x.map(|v| v.hi),
-        };
-        out.push((step, u, hw));
-    }
-    out
-}
-
 /// `x` rounded up past the rounding of the few operations that made it.
 fn up(x: f64) -> f64 {
     x * (1.0 + ERR) + TINY
@@ -467,7 +530,7 @@ fn mul_up(m: &M9, v: &[f64; 9]) -> [f64; 9] {
 /// One step of the bound on `|δ|` (module doc): from `u0` at `t0`, the
 /// bound over `[t0, t1]` and the one at `t1`; `rf` is the flight's
 /// reference over the step and `e` the hover's deviations.
-fn delta_step(
+pub(crate) fn delta_step(
     p: &Params,
     rf: &RefPoint<Iv>,
     e: &[Iv; 9],
@@ -550,7 +613,6 @@ mod tests {
                 path,
                 source: 0,
                 sign: [1.0; 9],
-                steps: Vec::new(),
             })
             .collect();
         Opening {
@@ -558,8 +620,10 @@ mod tests {
             tm_cfg: TmConfig::default(),
             wanted: 32,
             marks: vec![0.5],
+            ends: vec![0.5],
             pieces,
             states: Vec::new(),
+            flows: Vec::new(),
         }
     }
 
@@ -646,19 +710,18 @@ mod tests {
         assert!(o.for_flight(&other, &tm_cfg, &cfg, own, &share).is_none());
     }
 
-    /// The bound against the truth: for two pieces of the opening (one run,
-    /// one the mirror image of another) and the
-    /// flight to (1, 2) (whose bound grows to a quarter of the guard),
+    /// The difference against the truth: for two pieces of the opening
+    /// (one run, one the mirror image of another) and the flight to (1, 2),
     /// sampled initial states flown with the hover's and the flight's
     /// reference (RK4, h ≤ 1 ms): at every step end the difference of
-    /// their deviations is within the bound, and the flight's state is in
-    /// its tube step. The bound is at most 4 times the largest sampled
-    /// difference in some component (measured: 1.8 times), so a bound
-    /// that much too small would fail here. (The hover's boxes alone,
-    /// about the flight's reference, happen to hold these states: their
-    /// wrapping is wider than the difference.)
+    /// their deviations is within `d0 + D ξ ± hull(Z)` at the state's own
+    /// `ξ`, and the flight's state is in its tube step. The affine part
+    /// carries the difference (without the forcing's part of it the
+    /// samples leave at 0.07 s), and the zonotope is at most 10 times the
+    /// largest sampled departure from it in some component (measured:
+    /// 5.5 times).
     #[test]
-    fn the_bound_holds_every_sampled_difference_from_the_hover() {
+    fn the_difference_holds_every_sampled_difference_from_the_hover() {
         let hover = thesis([0, 0]);
         let prob = thesis([1, 2]);
         let o = Opening::compute(&hover, &TmConfig::default(), &split_cfg()).unwrap();
@@ -670,8 +733,7 @@ mod tests {
             let r = reference_state(&reference(&p, leg, t));
             core::array::from_fn(|i| x[i] - r[i])
         };
-        let mut worst = 0.0f64;
-        let mut missed = 0usize;
+        let (mut worst, mut affine_share) = (0.0f64, 0.0f64);
         // A piece that was run and one that is a mirror image.
         let boxes: Vec<InitBox> = o.pieces.iter().map(|p| p.b).collect();
         let map = mirror_map(&boxes, SelfMirrors::of(&hover.leg)).unwrap();
@@ -680,8 +742,30 @@ mod tests {
         assert_eq!((0..n).filter(|&i| map[i].0 == i).count(), n / 4);
         for (i, seed) in [(run, 11u64), (image, 12)] {
             let pc = &o.pieces[i];
-            let fs = flight_steps(&prob, &pc.steps);
-            assert_eq!(fs.len(), pc.steps.len(), "every step bounded");
+            let hs = &o.flows[pc.source];
+            let last = o.marks.len() - 1;
+            let r = o.delta_run(&prob, i, last);
+            assert_eq!(
+                r.at_mark,
+                Some(last),
+                "the difference is bounded throughout"
+            );
+            // The difference after each step, along the same steps.
+            let mut deltas = Vec::with_capacity(hs.len());
+            let mut dl = Delta::zero();
+            for h in hs {
+                dl = dl.step(&prob, h, &pc.sign).unwrap().0;
+                deltas.push(dl.clone());
+            }
+            assert_eq!(deltas.len(), r.steps.len());
+            // The source piece's box: ξ of a state of this piece.
+            let src = &o.pieces[map[i].0].b;
+            let xi_of = |e0: &[f64; 9]| -> [f64; 9] {
+                core::array::from_fn(|c| {
+                    let x = pc.sign[c] * e0[c];
+                    (x - 0.5 * (src.lo[c] + src.hi[c])) / (0.5 * (src.hi[c] - src.lo[c]))
+                })
+            };
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
             let mut xs: Vec<[f64; 9]> = (0..512u32)
                 .map(|m| {
@@ -697,39 +781,56 @@ mod tests {
             xs.extend((0..100).map(|_| -> [f64; 9] {
                 core::array::from_fn(|c| rng.random_range(pc.b.lo[c]..=pc.b.hi[c]))
             }));
-            let out: Vec<(f64, usize)> = xs
+            let out: Vec<(f64, f64)> = xs
                 .par_iter()
                 .map(|e0| {
+                    let xi = xi_of(e0);
                     let r0 = reference_state(&reference(&p, &prob.leg, 0.0));
                     let x0: [f64; 9] = core::array::from_fn(|c| r0[c] + e0[c]);
                     let (mut xh, mut xd) = (x0, x0);
-                    let (mut worst, mut missed) = (0.0f64, 0usize);
-                    for (k, &(t0, t1, e)) in pc.steps.iter().enumerate() {
+                    let (mut worst, mut share) = (0.0f64, 0.0f64);
+                    for (k, h) in hs.iter().enumerate() {
+                        let (t0, t1) = (h.rec.t0, h.rec.t1);
                         let n = ((t1 - t0) / 1e-3).ceil() as usize;
                         xh = simulate(&p, &hover.leg, xh, t0, t1, n, |_, _| {});
                         xd = simulate(&p, &prob.leg, xd, t0, t1, n, |_, _| {});
                         let (eh, ed) = (dev(&hover.leg, t1, &xh), dev(&prob.leg, t1, &xd));
-                        let (step, u, _) = &fs[k];
+                        let dl = &deltas[k];
+                        let step = &r.steps[k];
                         for c in 0..9 {
-                            assert!(e[c].contains(eh[c]), "hover outside its step");
-                            let d = (ed[c] - eh[c]).abs();
-                            assert!(d <= u[c], "t {t1}: |δ_{c}| = {d:e} > {:e}", u[c]);
-                            worst = worst.max(d / u[c]);
+                            let d = ed[c] - eh[c];
+                            let aff: f64 =
+                                dl.d0[c] + (0..9).map(|j| dl.dm[(c, j)] * xi[j]).sum::<f64>();
+                            let rest = (d - aff).abs();
+                            // (The test's own rounding: RK4 against RK4.)
+                            let slack = 1e-10 * (1.0 + d.abs());
+                            assert!(
+                                rest <= dl.hull()[c] + slack,
+                                "t {t1}: δ_{c} = {d:e}, affine part {aff:e}, rest {rest:e} > {:e}",
+                                dl.hull()[c]
+                            );
+                            if dl.hull()[c] > 0.0 {
+                                worst = worst.max(rest / dl.hull()[c]);
+                            }
+                            if d.abs() > 1e-3 * prob.guard[c] {
+                                share = share.max(1.0 - rest / d.abs());
+                            }
                             assert!(xd[c] >= step.lo[c] && xd[c] <= step.hi[c], "flight outside");
                         }
-                        missed += (0..9).any(|c| !e[c].contains(ed[c])) as usize;
                     }
-                    (worst, missed)
+                    (worst, share)
                 })
                 .collect();
-            for (w, m) in out {
+            for (w, a) in out {
                 worst = worst.max(w);
-                missed += m;
+                affine_share = affine_share.max(a);
             }
         }
-        eprintln!(
-            "largest sampled |δ| / bound {worst:.3}; {missed} states outside the hover's boxes"
+        eprintln!("largest sampled departure from the affine part / zonotope {worst:.3}; affine part up to {affine_share:.3} of a difference");
+        assert!(worst > 0.1, "zonotope more than 10x loose: {worst}");
+        assert!(
+            affine_share > 0.8,
+            "the affine part carries little: {affine_share}"
         );
-        assert!(worst > 0.25, "bound more than 4x loose: {worst}");
     }
 }

@@ -190,11 +190,20 @@ pub struct SplitConfig {
 }
 
 /// Which of the shared opening's marks a flight takes it over at: the
-/// last at or after `from` (s) where the bound on the flight's difference
-/// from the hover is at most `part` of the guard in every component (at
+/// last at or after `from` (s) where the part of the flight's difference
+/// from the hover that is not carried exactly (the zonotope of
+/// `delta::Delta`) is at most `part` of the guard in every component (at
 /// most `whole` at the last mark, the reframing); from there the flight
 /// runs its own pieces. If none qualifies, the flight computes its own
 /// opening. Soundness does not depend on it.
+///
+/// Since the difference is carried affinely (`delta`), at the defaults
+/// the medium flights of a 4×4 build at MODEL.md's guard take the whole
+/// opening with zonotopes of 4–4.5% of the guard (their tubes 1.7–2.1%
+/// wider than from their own pieces, in a fifth of the time), the long
+/// ones with 0.6–1.5% (4–9% narrower than with the box bound before);
+/// `(0, 1)`, `(1, 0)`, `(1, 1)` reach 15–45% at the reframing and compute
+/// their own. Measured before that, with a box bound on the difference:
 ///
 /// Measured on the 16 flights of a 4×4 build at MODEL.md's guard
 /// (`tm_split`, two at a time): taking over at marks before 0.2 s saves

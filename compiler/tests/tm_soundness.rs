@@ -378,9 +378,13 @@ fn split_tubes_contain_sampled_flights() {
     assert_eq!(bad, 0, "{bad} of {n} samples leave the tube");
 }
 
-/// Flights that take over the shared opening (`opening`) at MODEL.md's
-/// guard: (3, 3) at its end, (0, 2) at an earlier mark with the pieces of
-/// its own half of the box; sampled flights stay in their tubes.
+/// Flights that take over the shared opening (`opening`, with their
+/// differences from the hover carried by `delta`) at MODEL.md's guard:
+/// (3, 3) and (1, 2) at its end (every piece, a quarter of them mirror
+/// images of the hover's), (0, 2) at its end with the pieces of its own
+/// half of the box, (2, 1) at an earlier mark when the difference's
+/// zonotope may be at most 1% of the guard at the end (the rest of the
+/// way on its own pieces); sampled flights stay in their tubes.
 #[test]
 fn opened_tubes_contain_sampled_flights() {
     use shieldc::opening::Opening;
@@ -391,8 +395,21 @@ fn opened_tubes_contain_sampled_flights() {
         ..SplitConfig::default()
     };
     let opening = Opening::compute(&flight_problem(&spec, [0, 0]), &cfg, &split_cfg).unwrap();
-    for (d, whole, images, seed) in [([3, 3], true, 1, 501), ([0, 2], false, 2, 502)] {
+    let share = split_cfg.share_opening.unwrap();
+    for (d, at_end, whole, images, seed) in [
+        ([3, 3], share.whole, true, 1, 501),
+        ([0, 2], share.whole, true, 2, 502),
+        ([1, 2], share.whole, true, 1, 503),
+        ([2, 1], 0.01, false, 1, 504),
+    ] {
         let prob = flight_problem(&spec, d);
+        let split_cfg = SplitConfig {
+            share_opening: Some(split::ShareOpening {
+                whole: at_end,
+                ..share
+            }),
+            ..split_cfg
+        };
         let (tube, st) = split::tube_opened(&prob, &cfg, &split_cfg, Some(&opening));
         eprintln!("opened {d:?}: {:?}, {st:?}", tube.status);
         assert_eq!(tube.status, Status::Verified);

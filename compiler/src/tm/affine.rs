@@ -49,7 +49,7 @@ impl AffM {
     }
 
     /// `Σ_i |ai|`.
-    fn sum_abs_ai(&self) -> M9 {
+    pub(crate) fn sum_abs_ai(&self) -> M9 {
         let mut s = M9::zeros();
         for a in &self.ai {
             s += a.abs();

@@ -183,7 +183,7 @@ const REF_CACHE_MAX: usize = 1 << 16;
 /// which are the key), so remembering them changes nothing
 /// but time (its zero coefficients are +0 where the computed ones may be
 /// −0; every operation treats them alike).
-fn reference_tm_remembered<const N: usize>(
+pub(crate) fn reference_tm_remembered<const N: usize>(
     p: &Params,
     leg: &Leg,
     t0: f64,
@@ -383,7 +383,7 @@ fn validate<const N: usize>(
 /// coefficients, at `cfg.jacobian_order`), kept affine in `ξ` or as ranges
 /// (`cfg.affine_errors`), and entrywise never looser than the interval
 /// Jacobian `jac_iv` over the a-priori box (`jac0` its midpoint–radius form).
-fn tm_jacobian<const N: usize, const S: usize>(
+pub(crate) fn tm_jacobian<const N: usize, const S: usize>(
     p: &Params,
     cfg: &TmConfig,
     rf_tm: &RefPoint<TmN<S>>,
@@ -450,6 +450,34 @@ struct StepOut<const N: usize> {
     gens: Vec<AGen>,
     /// The flow's validated model over the step.
     flow: [TmN<N>; 9],
+    /// Every solution from the set lies in `flow ± zstep` over the step.
+    zstep: [f64; 9],
+    /// The flow Jacobian's enclosure over the step (`affine::flow`) and
+    /// `E ≥ |Y(s) − I|` for every `s` in it.
+    m: AffM,
+    e: lohner::M9,
+    /// Every solution's deviation over the step (the tube's).
+    dev: [Iv; 9],
+}
+
+/// One step of a set's flow, kept for what is computed along it later
+/// (`opening`: a flight's difference from the hover): every solution
+/// from the set at `t0` lies, at `t0 + (t1 − t0) τ`, in `x(ξ, τ) ±
+/// zstep` (the validated flow at the Jacobian's order, its higher terms
+/// in the remainders).
+#[derive(Clone, Debug)]
+pub(crate) struct FlowRecord {
+    pub(crate) t0: f64,
+    pub(crate) t1: f64,
+    pub(crate) x: [poly::Tm2; 9],
+    pub(crate) zstep: [f64; 9],
+    /// For each `ξ`, the fundamental matrix of the variational equation
+    /// along every such solution over the step lies in `m(ξ)`, and `|Y(s)
+    /// − I| ≤ e` for the one over any part `[t0, t0 + s]` of it.
+    pub(crate) m: AffM,
+    pub(crate) e: lohner::M9,
+    /// Every such solution's deviation over the step (the tube's box).
+    pub(crate) dev: [Iv; 9],
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -519,10 +547,12 @@ fn try_step<const N: usize>(
     let xr = model::reference_state(&rf);
     let mut lo = [0.0; 9];
     let mut hi = [0.0; 9];
+    let mut devs = [Iv::point(0.0); 9];
     for i in 0..9 {
         let dev = x[i].range() + Iv::sym(zstep[i]);
         // Both `dev` and the a-priori box `s` enclose the deviation.
         let dev = Iv::new(dev.lo.max(s[i].lo), dev.hi.min(s[i].hi));
+        devs[i] = dev;
         let v = xr[i] + dev;
         lo[i] = v.lo;
         hi[i] = v.hi;
@@ -562,6 +592,10 @@ fn try_step<const N: usize>(
         poly: new_poly,
         gens: new_gens,
         flow: x,
+        zstep,
+        m,
+        e,
+        dev: devs,
     })
 }
 
@@ -718,6 +752,40 @@ impl TmState {
     pub fn cubic_bound(&self) -> [f64; 9] {
         core::array::from_fn(|i| self.poly[i].above_order(2).mag())
     }
+    /// The set moved by `d0 + D ξ` and grown by the zonotope `gens` (in
+    /// the same `ξ`): it holds `x + δ` for every `x` of this set and `δ`
+    /// of `d0 + D ξ + Z(ξ)`, at each `ξ` (the sum of the polynomial's
+    /// constant and linear coefficients with `d0`, `D` is rounded; each
+    /// component's rounding joins as one axis generator). `None` unless
+    /// everything is finite.
+    pub fn shifted(&self, d0: &[f64; 9], dm: &lohner::M9, gens: &[AGen]) -> Option<TmState> {
+        let mut st = self.clone();
+        for i in 0..9 {
+            let t = &mut st.poly[i];
+            let c = t.coef(0, 0);
+            let mut round = (c.abs() + d0[i].abs()) * ERR;
+            t.set_coef(0, 0, c + d0[i]);
+            for j in 0..9 {
+                let c = t.coef(1 + j, 0);
+                round += (c.abs() + dm[(i, j)].abs()) * ERR;
+                t.set_coef(1 + j, 0, c + dm[(i, j)]);
+            }
+            if !t.is_finite() || !round.is_finite() {
+                return None;
+            }
+            st.gens
+                .push(AGen::axis(i, (round * (1.0 + ERR) + TINY).next_up()));
+        }
+        if !gens
+            .iter()
+            .all(|g| g.g.iter().chain(g.gx.iter()).all(|x| x.is_finite()))
+        {
+            return None;
+        }
+        st.gens.extend_from_slice(gens);
+        st.hull = affine::hull(&st.gens);
+        Some(st)
+    }
     /// The set grown by the box `[-half, half]` (one error generator per
     /// component): it holds every state within `half` of one of this set
     /// (`None` unless `half` is finite and non-negative).
@@ -771,6 +839,8 @@ struct TmEngine<'a, 'o, const N: usize> {
     /// candidate for the next step of the same length, and the flow
     /// continued its first guess (`tm_step_guided`).
     last: Option<(f64, [TmN<N>; 9])>,
+    /// Where to keep the steps' flows, if anywhere.
+    rec: Option<Vec<FlowRecord>>,
 }
 
 impl<const N: usize> reach::Integrator for TmEngine<'_, '_, N> {
@@ -801,6 +871,17 @@ impl<const N: usize> reach::Integrator for TmEngine<'_, '_, N> {
             hint.as_ref(),
             prev,
         )?;
+        if let Some(rec) = self.rec.as_mut() {
+            rec.push(FlowRecord {
+                t0,
+                t1,
+                x: core::array::from_fn(|i| out.flow[i].narrow::<{ poly::NC2 }>(2)),
+                zstep: out.zstep,
+                m: out.m.clone(),
+                e: out.e,
+                dev: out.dev,
+            });
+        }
         self.last = Some((t1 - t0, out.flow));
         st.poly = out.poly;
         st.gens = out.gens;
@@ -916,6 +997,7 @@ pub fn tube_from(
             st: TmState::from_box(init),
             obs,
             last: None,
+            rec: None,
         };
         reach::drive(prob, cfg.step, 8, min_end, &mut eng)
     })
@@ -948,15 +1030,39 @@ fn run_span_in<const N: usize>(
     st: TmState<N>,
     span: &reach::Span,
 ) -> (reach::Driven, TmState) {
+    let (out, st, _) = run_span_kept(prob, cfg, st, span, false);
+    (out, st)
+}
+
+/// [`run_span_in`], keeping every step's flow if `keep`.
+fn run_span_kept<const N: usize>(
+    prob: &FlightProblem,
+    cfg: &TmConfig,
+    st: TmState<N>,
+    span: &reach::Span,
+    keep: bool,
+) -> (reach::Driven, TmState, Vec<FlowRecord>) {
     let mut eng = TmEngine {
         prob,
         cfg,
         st,
         obs: &mut |_, _, _| {},
         last: None,
+        rec: keep.then(Vec::new),
     };
     let out = reach::drive_span(prob, cfg.step, 8, span, &mut eng);
-    (out, eng.st.stored())
+    (out, eng.st.stored(), eng.rec.unwrap_or_default())
+}
+
+/// [`run_span`] for a set of order 3 (a piece of the initial box), also
+/// returning every step's flow (`FlowRecord`), in order.
+pub(crate) fn run_span_recorded(
+    prob: &FlightProblem,
+    cfg: &TmConfig,
+    st: TmState,
+    span: &reach::Span,
+) -> (reach::Driven, TmState, Vec<FlowRecord>) {
+    on_big_stack(move || run_span_kept(prob, cfg, st, span, true))
 }
 
 #[cfg(test)]

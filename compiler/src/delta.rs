@@ -1,0 +1,516 @@
+//! A flight's difference from the hover along one of the hover's pieces,
+//! kept affine in the piece's initial variables `ξ` (`opening`).
+//!
+//! # Why
+//!
+//! The shared opening's bound on `|δ|`, `δ = e_d − e_h` (the flight's and
+//! the hover's deviations from the same initial state), is a box grown by
+//! a Metzler majorant, which turns the loop's stable feedback into growth:
+//! at the reframing the medium flights' bounds reach a quarter of the
+//! guard while their true differences are a few percent of it, nearly all
+//! of it affine in `ξ` (measured on `(1, 2)`: 1.5% of the guard affine,
+//! 0.17% the rest; `(1, 1)` 2.6% and 0.45%; `(0, 1)` 5% and 1%). Carried
+//! as `d0 + D ξ` plus an error zonotope, as the Taylor-model engine
+//! carries its errors, the difference costs the flight's set at the
+//! reframing little more than its own computation would, for a fraction
+//! of the cost.
+//!
+//! # The bound, one step `[t0, t1]` of the hover's piece
+//!
+//! For every `ξ`: `δ(t0) ∈ d0 + D ξ + Z(ξ)` with `Z(ξ) = {Σ_j (g_j + G_j ξ)
+//! η_j : η ∈ [−1, 1]^m}`. Over the step every hover deviation from the
+//! piece lies in the step's box (`FlowRecord::dev`), and `δ' = J_d(t) δ +
+//! b(t)` with
+//!
+//! * `J_d = ∫₀¹ D_e G(e_h + σ δ, p_d) dσ`, once an a-priori bound `|δ| ≤
+//!   Ū` over the step holds (`opening::delta_step`, from the bound at
+//!   `t0`);
+//! * `b = G(e_h, p_d) − G(e_h, 0) = B p_d`, `B = ∫₀¹ D_p G(e_h, σ p_d) dσ`
+//!   (`p = (acc, jerk)`; the hover has `p = 0`).
+//!
+//! What every flight shares is computed once per hover step
+//! ([`HoverStep`]): the hover's own `Φ_h ∈ M_h(ξ) = M0 + Σ ξ_i M_i ± R`
+//! (`affine::flow`, kept from its step) with `|Φ_h(s) − I| ≤ E_h`;
+//! `𝔅(ξ) ∋ D_p G(e, 0)` on the hover's Taylor model (forward
+//! differentiation in `p`); and bounds on `G`'s second derivatives over
+//! the step's box grown by [`U_CAP`] and `|p| ≤` [`P_CAP`] (`Curvature`).
+//! A flight's own work per step is interval arithmetic and 9×9 matrices:
+//!
+//! * `|J_d − J_h| ≤ ΔJ`, `|D_p G(e_h, σ p_d) − D_p G(e_h, 0)| ≤ ΔB` by
+//!   the mean-value theorem (contractions of the curvature bounds with
+//!   `(Ū, |P|)`; outside the caps, the same by second-order forward
+//!   differentiation over this flight's boxes);
+//! * `Φ_d − Φ_h = ∫ Φ_d(t1, s)(J_d − J_h)(s) Φ_h(s, t0) ds`, so `Φ_d ∈
+//!   M_h(ξ) ± h (I + E_d) ΔJ (I + E_h)` (`E_d = exp(hA) − I`, `A ≥ |J_d|`
+//!   over the step's box grown by `Ū`, as in `tm`);
+//! * with `p(s) = p̄ + q(s)`, `p̄ = mid(P)`, `|q| ≤ rad(P)`, and `(1/h) ∫
+//!   B ds p̄ ∈ 𝔅(ξ) p̄ ± ΔB |p̄|` (convex):
+//!
+//! ```text
+//! ∫ Φ_d b ds ∈ h (𝔅0 + Σ ξ_i 𝔅_i) p̄ ± h [(R_𝔅 + ΔB)|p̄| + |D_p G| rad(P)] ± E_d h |D_p G| |P|
+//! Φ_d (d0 + D ξ) ∈ M0 d0 + (M0 D + [M_i d0]) ξ + Σ_i ξ_i M_i D ξ ± R_d (|d0| + |D| 1)
+//! ```
+//!
+//! so `d0 ← M0 d0 + h 𝔅0 p̄`, `D ← M0 D + [M_i d0] + h [𝔅_i p̄]`, the
+//! zonotope mapped by `affine::propagate`, and the rest — the quadratic
+//! term (`≤ Σ|M_i| |D| 1`), `R_d`'s part, the forcing's rest and the
+//! roundings of the new coefficients (sums of ≤ 27 products: `γ_27 ≤
+//! ERR`) — added as one axis generator per component.
+//!
+//! Mirrored pieces: the hover's pieces of the other quadrants are mirror
+//! images (`symmetry`: `G(S e, S_p p) = S G(e, p)` with `S_p` negating
+//! the mirrored axis' `acc` and `jerk`), so their `Φ_h` is `S Φ_h S`,
+//! their `𝔅` is `S 𝔅 S_p`, and the magnitudes of the second derivatives
+//! over the mirrored box (with the symmetric `p` box) are the same.
+//! Soundness needs none of the estimates to be tight; the caps only decide
+//! which flights share the curvature bounds.
+
+// Negated comparisons (`!(x < y)`) are deliberate: they fail closed on
+// NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
+use crate::interval::Iv;
+use crate::model::{self, Params};
+use crate::opening;
+use crate::reach::{self, FlightProblem};
+use crate::scalar::Dual;
+use crate::tm::affine::{self, AGen, AffM};
+use crate::tm::lohner::{ERR, M9, MAX_STEP_NORM, MR, TINY};
+use crate::tm::poly::{TmN, NC1};
+use crate::tm::{self, FlowRecord};
+
+/// Most generators of the difference's zonotope.
+const MAX_GENERATORS: usize = 64;
+
+/// `δ(ξ) ∈ d0 + D ξ + Z(ξ)` for every `ξ` of the piece.
+#[derive(Clone, Debug)]
+pub(crate) struct Delta {
+    pub(crate) d0: [f64; 9],
+    pub(crate) dm: M9,
+    pub(crate) gens: Vec<AGen>,
+    hull: [f64; 9],
+}
+
+/// One step of [`Delta::step`]: the bound on `|δ|` over the step and the
+/// hover's deviations over it (`x_h ± z_h`).
+pub(crate) struct DeltaStep {
+    pub(crate) over: [f64; 9],
+    pub(crate) hover: [Iv; 9],
+}
+
+/// `x` rounded up past the rounding of the few operations that made it.
+fn up(x: f64) -> f64 {
+    (x * (1.0 + ERR) + TINY).next_up()
+}
+
+/// `M v` for non-negative `M`, `v`, rounded up.
+fn mul_up(m: &M9, v: &[f64; 9]) -> [f64; 9] {
+    core::array::from_fn(|i| up((0..9).map(|k| m[(i, k)] * v[k]).sum::<f64>() * (1.0 + 1e-12)))
+}
+
+impl Delta {
+    /// No difference (both flights start from the same state).
+    pub(crate) fn zero() -> Delta {
+        Delta {
+            d0: [0.0; 9],
+            dm: M9::zeros(),
+            gens: Vec::new(),
+            hull: [0.0; 9],
+        }
+    }
+
+    /// `|δ|` over every `ξ`: `|d0| + |D| 1 + hull(Z)`.
+    pub(crate) fn mag(&self) -> [f64; 9] {
+        core::array::from_fn(|i| {
+            let row: f64 = self.dm.row(i).iter().map(|x| x.abs()).sum();
+            up(up(self.d0[i].abs() + row * (1.0 + 1e-12)) + self.hull[i])
+        })
+    }
+
+    /// The half-widths of the zonotope `Z` (the part of `δ` not carried
+    /// exactly).
+    pub(crate) fn hull(&self) -> &[f64; 9] {
+        &self.hull
+    }
+
+    /// The difference at the end of the hover's step `hs`, from this one
+    /// at its start, for the piece that is `hs`'s mirrored by the signs
+    /// `s` (module doc). `None` if some bound fails (the flight cannot take
+    /// the opening past the step's start).
+    pub(crate) fn step(
+        &self,
+        prob: &FlightProblem,
+        hs: &HoverStep,
+        s: &[f64; 9],
+    ) -> Option<(Delta, DeltaStep)> {
+        let p = &prob.params;
+        let r = &hs.rec;
+        let (t0, t1) = (r.t0, r.t1);
+        // Sterbenz: t1 − t0 is exact when t0 = 0 or t1 ≤ 2 t0.
+        if !(t0 == 0.0 || t1 <= 2.0 * t0) || t1 <= t0 {
+            return None;
+        }
+        let h = t1 - t0;
+        let hover = hs.deviations(s);
+        if !hover.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        let rf_iv = reach::reference_over(p, &prob.leg, Iv::new(t0, t1));
+        let (over, _) = opening::delta_step(p, &rf_iv, &hover, &self.mag(), t0, t1)?;
+        // Every segment e_h + σ δ over the step lies in `around`.
+        let around: [Iv; 9] = core::array::from_fn(|i| hover[i] + Iv::sym(over[i]));
+        let jac_iv = reach::jacobian_iv(p, &rf_iv, &around);
+        let jac0 = MR::from_iv(&jac_iv);
+        if !jac0.is_finite() {
+            return None;
+        }
+        let n_abs = (jac0.mid.abs() + jac0.rad) * h;
+        let norm = reach::row_sum_norm(&n_abs);
+        if !(norm < MAX_STEP_NORM) {
+            return None;
+        }
+        let e_d = tm::exp_minus_identity(&n_abs, norm);
+        let pv: [Iv; 6] = core::array::from_fn(|j| {
+            if j < 3 {
+                rf_iv.acc[j]
+            } else {
+                rf_iv.jerk[j - 3]
+            }
+        });
+        // Within the caps, from the hover's curvature bounds (shared by
+        // every flight); otherwise for this flight alone.
+        let capped = (0..9).all(|k| over[k] <= U_CAP * prob.guard[k])
+            && (0..6).all(|j| pv[j].mag() <= P_CAP[j]);
+        let (dj, db, dp) = if capped {
+            hs.curv.shifts(&over, &pv)
+        } else {
+            let dj = jacobian_shift(p, &around, &over, &pv)?;
+            let (db, dp) = forcing_shift(p, &hover, &pv)?;
+            (dj, db, dp)
+        };
+        // The flight's fundamental matrix: the hover's, mirrored, and
+        // |Φ_d − Φ_h| ≤ h (I + E_d) ΔJ (I + E_h).
+        let sp = [s[0], s[1], 1.0, s[0], s[1], 1.0, 1.0, 1.0, 1.0];
+        let mh = mirrored_affm(&r.m, s, s);
+        let corr = nonneg_up(
+            &nonneg_up(&(M9::identity() + e_d), &dj),
+            &(M9::identity() + r.e),
+        );
+        let m = AffM {
+            a0: mh.a0,
+            ai: mh.ai,
+            r: (mh.r + corr * h).map(up),
+        };
+        // The forcing along p̄: column 0 of an affine matrix.
+        let bh = mirrored_affm(&hs.b, s, &sp);
+        let pbar: [f64; 9] = core::array::from_fn(|j| if j < 6 { pv[j].mid() } else { 0.0 });
+        let pabs = pbar.map(f64::abs);
+        let pb = nalgebra::SVector::<f64, 9>::from_column_slice(&pbar);
+        let col = |a: &M9| a * pb;
+        let mut bm = AffM {
+            a0: M9::zeros(),
+            ai: [M9::zeros(); 9],
+            r: M9::zeros(),
+        };
+        let c0 = col(&bh.a0);
+        let bsum_h = bh.a0.abs() + bh.sum_abs_ai();
+        let fr = mul_up(&(bh.r + db), &pabs);
+        let fround = mul_up(&bsum_h, &pabs);
+        for i in 0..9 {
+            bm.a0[(i, 0)] = c0[i];
+            bm.r[(i, 0)] = up(fr[i] + 2.0 * ERR * fround[i]);
+        }
+        for v in 0..9 {
+            let cv = col(&bh.ai[v]);
+            for i in 0..9 {
+                bm.ai[v][(i, 0)] = cv[i];
+            }
+        }
+        let prad: [f64; 9] = core::array::from_fn(|j| {
+            if j < 6 {
+                up((pv[j].hi - pbar[j]).max(pbar[j] - pv[j].lo))
+            } else {
+                0.0
+            }
+        });
+        let pmag: [f64; 9] = core::array::from_fn(|j| if j < 6 { pv[j].mag() } else { 0.0 });
+        let pbar = {
+            let mut e0 = [0.0f64; 9];
+            e0[0] = 1.0;
+            e0
+        };
+        let prad_f = mul_up(&dp, &prad);
+        let pmag_f = mul_up(&dp, &pmag);
+        let e_mat = e_d;
+        // Deterministic part.
+        let a0 = &m.a0;
+        let d0 = nalgebra::SVector::<f64, 9>::from_column_slice(&self.d0);
+        let pb = nalgebra::SVector::<f64, 9>::from_column_slice(&pbar);
+        let nd0 = a0 * d0 + (bm.a0 * pb) * h;
+        let mut ndm = a0 * self.dm;
+        for i in 0..9 {
+            let col = m.ai[i] * d0 + (bm.ai[i] * pb) * h;
+            for r in 0..9 {
+                ndm[(r, i)] += col[r];
+            }
+        }
+        // The rest, per component.
+        let dabs: [f64; 9] = core::array::from_fn(|i| {
+            let row: f64 = self.dm.row(i).iter().map(|x| x.abs()).sum();
+            up(row * (1.0 + 1e-12))
+        });
+        let dmag: [f64; 9] = core::array::from_fn(|i| up(self.d0[i].abs() + dabs[i]));
+        let sai = m.sum_abs_ai();
+        let quad = mul_up(&sai, &dabs);
+        let wrap = mul_up(&m.r, &dmag);
+        let hv = |v: &[f64; 9]| v.map(|x| up(x * h));
+        let f_mid = hv(&mul_up(&bm.r, &pbar));
+        let f_var = hv(&prad_f);
+        let f_phi = mul_up(&e_mat, &hv(&pmag_f));
+        let am = a0.abs() + sai;
+        let bsum = bm.a0.abs() + bm.sum_abs_ai();
+        let rnd_d = mul_up(&am, &dmag);
+        let rnd_b = hv(&mul_up(&bsum, &pbar));
+        let (mut gens, res) = affine::propagate(&self.gens, &m);
+        for i in 0..9 {
+            let rest = quad[i] + wrap[i] + f_mid[i] + f_var[i] + f_phi[i];
+            let round = (rnd_d[i] + rnd_b[i]) * 2.0 * ERR;
+            let b = up(up(up(rest) + round) + res[i]);
+            if !b.is_finite() {
+                return None;
+            }
+            if b > 0.0 {
+                gens.push(AGen::axis(i, b));
+            }
+        }
+        affine::reduce(&mut gens, MAX_GENERATORS);
+        let hull = affine::hull(&gens);
+        let next = Delta {
+            d0: core::array::from_fn(|i| nd0[i]),
+            dm: ndm,
+            gens,
+            hull,
+        };
+        let finite = next.d0.iter().chain(next.dm.iter()).chain(next.hull.iter());
+        if !finite.into_iter().all(|x| x.is_finite()) {
+            return None;
+        }
+        Some((next, DeltaStep { over, hover }))
+    }
+}
+
+/// A step of the hover's piece and, for each `ξ`, `𝔅(ξ) ∋ D_p G(e, 0)`
+/// for every `e` of the step's `x ± zstep` (columns 0..6: `p = (acc,
+/// jerk)`; the others zero).
+pub(crate) struct HoverStep {
+    pub(crate) rec: FlowRecord,
+    pub(crate) b: AffM,
+    curv: Curvature,
+}
+
+/// How far a flight's difference may be from the hover (relative to the
+/// guard, per component) and how large its `p = (acc, jerk)` may be, for
+/// the hover's [`Curvature`] to serve it: wider caps serve more flights
+/// with looser bounds. A flight outside them has its bounds computed on
+/// its own (sound either way). The medium flights of a 4×4 grid reach
+/// about 3% of the guard and 0.15 m/s², 0.6 m/s³ in the opening.
+const U_CAP: f64 = 0.05;
+const P_CAP: [f64; 6] = [0.2, 0.2, 0.02, 0.8, 0.8, 0.08];
+
+/// Bounds on the second derivatives of `G` over a hover step's
+/// deviations grown by [`U_CAP`] and `p ∈ [−P_CAP, P_CAP]` (entrywise
+/// magnitudes; `ee[i][j][k] ≥ |∂²G_i/∂e_j∂e_k|`, `pe[i][j][m] ≥
+/// |∂²G_i/∂e_j∂p_m|`, `pp[i][j][m] ≥ |∂²G_i/∂p_j∂p_m|`), and `dp ≥ |D_p
+/// G|` there: with them a flight's `ΔJ` and `ΔB` are contractions.
+struct Curvature {
+    ee: [[[f64; 9]; 9]; 9],
+    pe: [[[f64; 6]; 9]; 9],
+    pp: [[[f64; 6]; 6]; 9],
+    dp: M9,
+}
+
+impl Curvature {
+    fn over(p: &Params, hover: &[Iv; 9], guard: &[f64; 9]) -> Option<Curvature> {
+        let zero = Iv::point(0.0);
+        let eb: [Iv; 9] = core::array::from_fn(|k| hover[k] + Iv::sym(U_CAP * guard[k]));
+        let pb: [Iv; 6] = core::array::from_fn(|j| Iv::sym(P_CAP[j]));
+        // Outer partial `o` (a unit seed) on top of the inner ones.
+        let seeded = |v: Dual<Iv>, o: usize| {
+            let mut x = D2::konst(v);
+            x.d[o] = Dual::konst(Iv::point(1.0));
+            x.nz = 1 << o;
+            x
+        };
+        let field = |e: [D2; 9], pv: [D2; 6]| {
+            let rest = [D2::konst(Dual::konst(zero)); 3];
+            let rd =
+                model::feed_forward(p, rest, rest, [pv[0], pv[1], pv[2]], [pv[3], pv[4], pv[5]]);
+            model::deviation_field(p, &rd, &e)
+        };
+        let konst_p: [D2; 6] = core::array::from_fn(|j| D2::konst(Dual::konst(pb[j])));
+        let g = field(
+            core::array::from_fn(|k| seeded(Dual::var(eb[k], k), k)),
+            konst_p,
+        );
+        let ee = core::array::from_fn(|i| {
+            core::array::from_fn(|j| core::array::from_fn(|k| g[i].d[k].d[j].mag()))
+        });
+        let e_inner: [D2; 9] = core::array::from_fn(|k| D2::konst(Dual::var(eb[k], k)));
+        let g = field(
+            e_inner,
+            core::array::from_fn(|m| seeded(Dual::konst(pb[m]), m)),
+        );
+        let pe = core::array::from_fn(|i| {
+            core::array::from_fn(|j| core::array::from_fn(|m| g[i].d[m].d[j].mag()))
+        });
+        let e_konst: [D2; 9] = core::array::from_fn(|k| D2::konst(Dual::konst(eb[k])));
+        let g = field(
+            e_konst,
+            core::array::from_fn(|m| seeded(Dual::var(pb[m], m), m)),
+        );
+        let pp = core::array::from_fn(|i| {
+            core::array::from_fn(|j| core::array::from_fn(|m| g[i].d[m].d[j].mag()))
+        });
+        let dp = M9::from_fn(|i, j| if j < 6 { g[i].v.d[j].mag() } else { 0.0 });
+        let c = Curvature { ee, pe, pp, dp };
+        let finite =
+            c.ee.iter()
+                .flatten()
+                .flatten()
+                .chain(c.pe.iter().flatten().flatten())
+                .chain(c.pp.iter().flatten().flatten())
+                .chain(c.dp.iter())
+                .all(|x| x.is_finite());
+        finite.then_some(c)
+    }
+
+    /// `(ΔJ, ΔB, |D_p G|)` of [`jacobian_shift`] and [`forcing_shift`]
+    /// for a flight within the caps: by the mean-value theorem on the
+    /// same segments, `ΔJ_ij ≤ Σ_k ee_ijk ū_k + Σ_m pe_ijm |p_m|` and
+    /// `ΔB_ij ≤ Σ_m pp_ijm |p_m|`.
+    fn shifts(&self, ubar: &[f64; 9], pv: &[Iv; 6]) -> (M9, M9, M9) {
+        let pm: [f64; 6] = core::array::from_fn(|m| pv[m].mag());
+        let dj = M9::from_fn(|i, j| {
+            let a: f64 = (0..9).map(|k| self.ee[i][j][k] * ubar[k]).sum();
+            let b: f64 = (0..6).map(|m| self.pe[i][j][m] * pm[m]).sum();
+            up(up(a * (1.0 + 1e-12)) + up(b * (1.0 + 1e-12)))
+        });
+        let db = M9::from_fn(|i, j| {
+            if j < 6 {
+                up((0..6).map(|m| self.pp[i][j][m] * pm[m]).sum::<f64>() * (1.0 + 1e-12))
+            } else {
+                0.0
+            }
+        });
+        (dj, db, self.dp)
+    }
+}
+
+impl HoverStep {
+    /// Every hover deviation over the step from the piece mirrored by `s`.
+    pub(crate) fn deviations(&self, s: &[f64; 9]) -> [Iv; 9] {
+        core::array::from_fn(|i| {
+            if s[i] < 0.0 {
+                -self.rec.dev[i]
+            } else {
+                self.rec.dev[i]
+            }
+        })
+    }
+
+    /// The step `rec` of a hover's piece with its `𝔅` (forward
+    /// differentiation in `p` at `p = 0`, over Taylor models).
+    pub(crate) fn of(p: &Params, guard: &[f64; 9], rec: FlowRecord) -> Option<HoverStep> {
+        // At order 1: its part affine in `ξ` is what is kept, and order 2
+        // costs the opening half again for 0.25% narrower medium flights.
+        let b = forcing_of::<{ NC1 }>(p, &rec, 1)?;
+        let curv = Curvature::over(p, &rec.dev, guard)?;
+        Some(HoverStep { rec, b, curv })
+    }
+}
+
+/// `𝔅(ξ) ∋ D_p G(e, 0)` for every `e` of `rec`'s `x ± zstep` (columns
+/// 0..6), on Taylor models of order `order` in storage of `N`.
+fn forcing_of<const N: usize>(p: &Params, rec: &FlowRecord, order: usize) -> Option<AffM> {
+    let zero = TmN::<N>::constant(0.0);
+    let acc: [Dual<TmN<N>>; 3] = core::array::from_fn(|j| Dual::var(zero, j));
+    let jerk: [Dual<TmN<N>>; 3] = core::array::from_fn(|j| Dual::var(zero, 3 + j));
+    let rest = [Dual::konst(zero); 3];
+    let rd = model::feed_forward(p, rest, rest, acc, jerk);
+    let ed: [Dual<TmN<N>>; 9] = core::array::from_fn(|i| {
+        let x = rec.x[i].narrow::<N>(order);
+        Dual::konst(x.tau_folded().add_iv(Iv::sym(rec.zstep[i])))
+    });
+    let g = model::deviation_field(p, &rd, &ed);
+    let cols: [[TmN<N>; 9]; 9] =
+        core::array::from_fn(|i| core::array::from_fn(|j| if j < 6 { g[i].d[j] } else { zero }));
+    let b = AffM::from_tms(&cols)?;
+    b.is_finite().then_some(b)
+}
+
+/// `S_l A S_r` for the diagonal sign matrices `S_l`, `S_r` (exact: signs
+/// flipped; the radii stay).
+fn mirrored_affm(a: &AffM, sl: &[f64; 9], sr: &[f64; 9]) -> AffM {
+    let flip = |m: &M9| M9::from_fn(|i, j| m[(i, j)] * (sl[i] * sr[j]));
+    AffM {
+        a0: flip(&a.a0),
+        ai: core::array::from_fn(|v| flip(&a.ai[v])),
+        r: a.r,
+    }
+}
+
+/// `A B` for non-negative `A`, `B`, rounded up.
+fn nonneg_up(a: &M9, b: &M9) -> M9 {
+    (a * b).map(|x| up(x * (1.0 + 1e-12)))
+}
+
+/// Second-order forward differentiation over intervals: the model's
+/// values with one directional partial (the outer `Dual`), each itself a
+/// value with the partials in the state or in `p` (the inner).
+type D2 = Dual<Dual<Iv>>;
+
+/// A variable of [`D2`]: value `v` (inner partials `inner`), direction
+/// `seed`.
+fn d2(v: Dual<Iv>, seed: Iv) -> D2 {
+    let mut x = D2::konst(v);
+    x.d[0] = Dual::konst(seed);
+    x.nz = 1;
+    x
+}
+
+/// `ΔJ ≥ |D_e G(e', p') − D_e G(e, 0)|` entrywise for every `e'` of
+/// `around` within `ubar` of `e` and `p'` of `pv`: the mean-value theorem
+/// on the segment from `(e, 0)` to `(e', p')`, `[D(D_e G)](around,
+/// hull(0, pv)) · (±ubar, pv)`.
+fn jacobian_shift(p: &Params, around: &[Iv; 9], ubar: &[f64; 9], pv: &[Iv; 6]) -> Option<M9> {
+    let zero = Iv::point(0.0);
+    let e: [D2; 9] = core::array::from_fn(|k| d2(Dual::var(around[k], k), Iv::sym(ubar[k])));
+    let pvar = |j: usize| d2(Dual::konst(pv[j].hull(zero)), pv[j]);
+    let acc: [D2; 3] = core::array::from_fn(pvar);
+    let jerk: [D2; 3] = core::array::from_fn(|j| pvar(3 + j));
+    let rest = [D2::konst(Dual::konst(zero)); 3];
+    let rd = model::feed_forward(p, rest, rest, acc, jerk);
+    let g = model::deviation_field(p, &rd, &e);
+    let m = M9::from_fn(|i, k| g[i].d[0].d[k].mag());
+    m.iter().all(|x| x.is_finite()).then_some(m)
+}
+
+/// `(ΔB, |D_p G|)`: `ΔB ≥ |D_p G(e, p') − D_p G(e, 0)|` for every `e` of
+/// `hover` and `p'` of `hull(0, pv)` (the mean-value theorem in `p`), and
+/// `|D_p G|` over the same (columns 0..6; the others zero).
+fn forcing_shift(p: &Params, hover: &[Iv; 9], pv: &[Iv; 6]) -> Option<(M9, M9)> {
+    let zero = Iv::point(0.0);
+    let e: [D2; 9] = core::array::from_fn(|k| D2::konst(Dual::konst(hover[k])));
+    let pvar = |j: usize| {
+        let hl = pv[j].hull(zero);
+        d2(Dual::var(hl, j), hl)
+    };
+    let acc: [D2; 3] = core::array::from_fn(pvar);
+    let jerk: [D2; 3] = core::array::from_fn(|j| pvar(3 + j));
+    let rest = [D2::konst(Dual::konst(zero)); 3];
+    let rd = model::feed_forward(p, rest, rest, acc, jerk);
+    let g = model::deviation_field(p, &rd, &e);
+    let db = M9::from_fn(|i, j| if j < 6 { g[i].d[0].d[j].mag() } else { 0.0 });
+    let dp = M9::from_fn(|i, j| if j < 6 { g[i].v.d[j].mag() } else { 0.0 });
+    (db.iter().chain(dp.iter()).all(|x| x.is_finite())).then_some((db, dp))
+}
