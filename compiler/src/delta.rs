@@ -70,7 +70,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 use crate::interval::Iv;
-use crate::model::{self, Params};
+use crate::model::{self, Params, RefPoint};
 use crate::opening;
 use crate::reach::{self, FlightProblem};
 use crate::scalar::Dual;
@@ -96,6 +96,8 @@ pub(crate) struct Delta {
 pub(crate) struct DeltaStep {
     pub(crate) over: [f64; 9],
     pub(crate) hover: [Iv; 9],
+    /// The flight's reference over the step.
+    pub(crate) rf: RefPoint<Iv>,
 }
 
 /// `x` rounded up past the rounding of the few operations that made it.
@@ -156,10 +158,21 @@ impl Delta {
             return None;
         }
         let rf_iv = reach::reference_over(p, &prob.leg, Iv::new(t0, t1));
-        let (over, _) = opening::delta_step(p, &rf_iv, &hover, &self.mag(), t0, t1)?;
-        // Every segment e_h + σ δ over the step lies in `around`.
+        let pv: [Iv; 6] = core::array::from_fn(|j| {
+            if j < 3 {
+                rf_iv.acc[j]
+            } else {
+                rf_iv.jerk[j - 3]
+            }
+        });
+        // Within the p cap, `|b| ≤ |D_p G| |P|` from the hover's bounds.
+        let p_capped = (0..6).all(|j| pv[j].mag() <= P_CAP[j]);
+        let pmag: [f64; 9] = core::array::from_fn(|j| if j < 6 { pv[j].mag() } else { 0.0 });
+        let beta = p_capped.then(|| mul_up(&hs.curv.dp, &pmag));
+        let (over, _, jac_iv) = opening::delta_step(p, &rf_iv, &hover, &self.mag(), t0, t1, beta)?;
+        // Every segment e_h + σ δ over the step lies in `around` (and in
+        // the box of `jac_iv`, which holds it).
         let around: [Iv; 9] = core::array::from_fn(|i| hover[i] + Iv::sym(over[i]));
-        let jac_iv = reach::jacobian_iv(p, &rf_iv, &around);
         let jac0 = MR::from_iv(&jac_iv);
         if !jac0.is_finite() {
             return None;
@@ -170,17 +183,9 @@ impl Delta {
             return None;
         }
         let e_d = tm::exp_minus_identity(&n_abs, norm);
-        let pv: [Iv; 6] = core::array::from_fn(|j| {
-            if j < 3 {
-                rf_iv.acc[j]
-            } else {
-                rf_iv.jerk[j - 3]
-            }
-        });
         // Within the caps, from the hover's curvature bounds (shared by
         // every flight); otherwise for this flight alone.
-        let capped = (0..9).all(|k| over[k] <= U_CAP * prob.guard[k])
-            && (0..6).all(|j| pv[j].mag() <= P_CAP[j]);
+        let capped = p_capped && (0..9).all(|k| over[k] <= U_CAP * prob.guard[k]);
         let (dj, db, dp) = if capped {
             hs.curv.shifts(&over, &pv)
         } else {
@@ -233,7 +238,6 @@ impl Delta {
                 0.0
             }
         });
-        let pmag: [f64; 9] = core::array::from_fn(|j| if j < 6 { pv[j].mag() } else { 0.0 });
         let pbar = {
             let mut e0 = [0.0f64; 9];
             e0[0] = 1.0;
@@ -295,7 +299,14 @@ impl Delta {
         if !finite.into_iter().all(|x| x.is_finite()) {
             return None;
         }
-        Some((next, DeltaStep { over, hover }))
+        Some((
+            next,
+            DeltaStep {
+                over,
+                hover,
+                rf: rf_iv,
+            },
+        ))
     }
 }
 

@@ -54,7 +54,7 @@
 //! the difference's size; the thresholds (on its zonotope, relative to the
 //! guard) only decide whether it is small enough to be worth it.
 
-use crate::delta::{Delta, DeltaStep, HoverStep};
+use crate::delta::{Delta, HoverStep};
 use crate::flight::TubeStep;
 use crate::interval::Iv;
 use crate::model::{self, Params, RefPoint};
@@ -65,6 +65,13 @@ use crate::symmetry::SelfMirrors;
 use crate::tm::lohner::{ERR, M9, TINY};
 use crate::tm::{self, FlowRecord, InitBox, TmConfig, TmState};
 use rayon::prelude::*;
+
+/// The box bound on a flight's difference from the hover at a mark, in
+/// guard units, up to which a flight takes it instead of carrying the
+/// difference (`delta`): the pieces' own error zonotopes are a fifth of
+/// the guard there, and the box then widens nothing measurably, at a
+/// tenth of the cost.
+const BOX_ENOUGH: f64 = 0.0025;
 
 /// Hover grid steps between the times at which a flight may take over
 /// the opening (and at the reframing): a flight whose bound grows past
@@ -296,6 +303,50 @@ impl Opening {
             })
             .collect();
         let latest = allowed.first()?.0;
+        let big_t = prob.leg.duration;
+        let mut k = reach::grid_k_at_or_after(big_t, self.tm_cfg.step, self.marks[latest])?;
+        if reach::grid_time(big_t, self.tm_cfg.step, k) > self.marks[latest] {
+            k -= 1;
+        }
+        // A flight that barely differs from the hover (the long flights
+        // of a large grid): the box bound alone, cheap, if it stays
+        // negligible to the latest mark.
+        let n = self.ends.iter().position(|&e| e == self.marks[latest])? + 1;
+        // (Piece by piece: most flights exceed it on their first.)
+        let mut boxed = Vec::with_capacity(chosen.len());
+        for &i in &chosen {
+            let r = flight_steps(prob, &self.grid_boxes(i), n);
+            if !(r.len() == n && rel(&r[n - 1].1) <= BOX_ENOUGH) {
+                break;
+            }
+            boxed.push(r);
+        }
+        if boxed.len() == chosen.len() {
+            let mut max_hw = prob.guard[0].max(prob.guard[1]);
+            let mut delta_rel = 0.0f64;
+            let mut pieces = Vec::with_capacity(chosen.len());
+            let mut parts = Vec::with_capacity(chosen.len());
+            for (&i, r) in chosen.iter().zip(&boxed) {
+                let u = r[n - 1].1;
+                delta_rel = delta_rel.max(rel(&u));
+                let pc = &self.pieces[i];
+                let st = self.states[pc.source][latest].mirrored(&pc.sign);
+                pieces.push((pc.path.clone(), st.widened(&u)?));
+                max_hw = r.iter().map(|s| s.2).fold(max_hw, f64::max);
+                parts.push(r.iter().map(|s| s.0.clone()).collect::<Vec<_>>());
+            }
+            let refs: Vec<&[TubeStep]> = parts.iter().map(|s| &s[..]).collect();
+            return Some(FlightOpening {
+                pieces,
+                images,
+                steps: split::union(&refs),
+                max_hw,
+                k,
+                t: self.marks[latest],
+                whole: latest + 1 == self.marks.len(),
+                delta_rel,
+            });
+        }
         // Per piece: its difference run to the latest such mark (or as far
         // as it holds), the zonotope's size at each mark.
         // (Piece by piece, stopping once no mark can serve every piece:
@@ -335,7 +386,6 @@ impl Opening {
             parts.push(steps);
         }
         let refs: Vec<&[TubeStep]> = parts.iter().map(|s| &s[..]).collect();
-        let big_t = prob.leg.duration;
         let mut k = reach::grid_k_at_or_after(big_t, self.tm_cfg.step, t)?;
         if reach::grid_time(big_t, self.tm_cfg.step, k) > t {
             k -= 1;
@@ -352,11 +402,34 @@ impl Opening {
         })
     }
 
+    /// The hover's deviations from piece `i` over each step of the main
+    /// grid (its sub-steps hulled).
+    fn grid_boxes(&self, i: usize) -> Vec<(f64, f64, [Iv; 9])> {
+        let pc = &self.pieces[i];
+        let mut out = Vec::with_capacity(self.ends.len());
+        let mut t0 = 0.0;
+        let mut acc: Option<[Iv; 9]> = None;
+        for hs in &self.flows[pc.source] {
+            let d = hs.deviations(&pc.sign);
+            let e = match acc {
+                None => d,
+                Some(a) => core::array::from_fn(|c| a[c].hull(d[c])),
+            };
+            if self.ends.get(out.len()) == Some(&hs.rec.t1) {
+                out.push((t0, hs.rec.t1, e));
+                t0 = hs.rec.t1;
+                acc = None;
+            } else {
+                acc = Some(e);
+            }
+        }
+        out
+    }
+
     /// The flight's difference from the hover along piece `i`, up to mark
     /// `upto` or as far as its bounds hold, and the flight's tube there.
     fn delta_run(&self, prob: &FlightProblem, i: usize, upto: usize) -> DeltaRun {
         let pc = &self.pieces[i];
-        let p = &prob.params;
         let mut out = DeltaRun {
             rel: Vec::new(),
             at_mark: None,
@@ -366,27 +439,12 @@ impl Opening {
         };
         let mut dl = Delta::zero();
         let mut next_mark = 0;
-        // A flight at rest (the hover itself) has `p ≡ 0`: no difference.
-        let still = prob.leg.r0 == prob.leg.r1;
         for hs in &self.flows[pc.source] {
             let r = &hs.rec;
-            let next = if still {
-                let hover = hs.deviations(&pc.sign);
-                Some((
-                    Delta::zero(),
-                    DeltaStep {
-                        over: [0.0; 9],
-                        hover,
-                    },
-                ))
-            } else {
-                dl.step(prob, hs, &pc.sign)
-            };
-            let Some((nd, ds)) = next else {
+            let Some((nd, ds)) = dl.step(prob, hs, &pc.sign) else {
                 break;
             };
-            let rf = reach::reference_over(p, &prob.leg, Iv::new(r.t0, r.t1));
-            let xr = model::reference_state(&rf);
+            let xr = model::reference_state(&ds.rf);
             let dev: [Iv; 9] = core::array::from_fn(|k| ds.hover[k] + Iv::sym(ds.over[k]));
             let x: [Iv; 9] = core::array::from_fn(|k| xr[k] + dev[k]);
             if !x.iter().all(|v| v.is_finite())
@@ -499,6 +557,43 @@ fn on_grid(steps: &[TubeStep], ends: &[f64]) -> Option<Vec<TubeStep>> {
     it.next().is_none().then_some(out)
 }
 
+/// Over the first `n` of a hover piece's steps (main grid), for as long
+/// as every bound holds: the flight's tube step, the box bound on `|δ|`
+/// at the step's end (`delta_step`, grown step by step) and the largest
+/// x/y half-width there.
+fn flight_steps(
+    prob: &FlightProblem,
+    hover: &[(f64, f64, [Iv; 9])],
+    n: usize,
+) -> Vec<(TubeStep, [f64; 9], f64)> {
+    let p = &prob.params;
+    let mut u = [0.0f64; 9];
+    let mut out = Vec::with_capacity(n);
+    for &(t0, t1, e) in hover.iter().take(n) {
+        let rf = reach::reference_over(p, &prob.leg, Iv::new(t0, t1));
+        let Some((over, end, _)) = delta_step(p, &rf, &e, &u, t0, t1, None) else {
+            break;
+        };
+        let xr = model::reference_state(&rf);
+        let x: [Iv; 9] = core::array::from_fn(|i| xr[i] + e[i] + Iv::sym(over[i]));
+        if !x.iter().all(|v| v.is_finite()) || x[2].lo < prob.z_band.0 || x[2].hi > prob.z_band.1 {
+            break;
+        }
+        u = end;
+        let hw = (0..2)
+            .map(|i| (e[i] + Iv::sym(u[i])).mag())
+            .fold(0.0, f64::max);
+        let step = TubeStep {
+            t0,
+            t1,
+            lo: x.map(|v| v.lo),
+            hi: x.map(|v| v.hi),
+        };
+        out.push((step, u, hw));
+    }
+    out
+}
+
 /// `x` rounded up past the rounding of the few operations that made it.
 fn up(x: f64) -> f64 {
     x * (1.0 + ERR) + TINY
@@ -527,9 +622,15 @@ fn mul_up(m: &M9, v: &[f64; 9]) -> [f64; 9] {
     })
 }
 
+/// [`delta_step`]'s bounds: over the step, at its end, and the interval
+/// Jacobian that validated the first.
+pub(crate) type StepBound = ([f64; 9], [f64; 9], [[Iv; 9]; 9]);
+
 /// One step of the bound on `|δ|` (module doc): from `u0` at `t0`, the
-/// bound over `[t0, t1]` and the one at `t1`; `rf` is the flight's
-/// reference over the step and `e` the hover's deviations.
+/// bound over `[t0, t1]`, the one at `t1` and the interval Jacobian over
+/// a box holding `e` grown by the first (it validated it); `rf` is the
+/// flight's reference over the step, `e` the hover's deviations, and
+/// `beta`, if given, a bound on `|b|` there (otherwise computed).
 pub(crate) fn delta_step(
     p: &Params,
     rf: &RefPoint<Iv>,
@@ -537,8 +638,12 @@ pub(crate) fn delta_step(
     u0: &[f64; 9],
     t0: f64,
     t1: f64,
-) -> Option<([f64; 9], [f64; 9])> {
-    let beta = forcing(p, rf, e)?.map(|b| b.mag());
+    beta: Option<[f64; 9]>,
+) -> Option<StepBound> {
+    let beta = match beta {
+        Some(b) => b,
+        None => forcing(p, rf, e)?.map(|b| b.mag()),
+    };
     let (h_lo, h_hi) = ((t1 - t0).next_down().max(0.0), (t1 - t0).next_up());
     let base: [f64; 9] = core::array::from_fn(|i| up(u0[i] + up(h_hi * beta[i])));
     let mut ubar: [f64; 9] = core::array::from_fn(|i| 2.0 * base[i] + 1e-300);
@@ -573,7 +678,7 @@ pub(crate) fn delta_step(
             let grown = mul(u0);
             let forced = mul(&beta);
             let end = core::array::from_fn(|i| up(decay * grown[i] + up(h_hi * forced[i])));
-            return Some((over, end));
+            return Some((over, end, j));
         }
         ubar = core::array::from_fn(|i| 2.0 * over[i].max(ubar[i]));
     }
@@ -832,5 +937,95 @@ mod tests {
             affine_share > 0.8,
             "the affine part carries little: {affine_share}"
         );
+    }
+
+    /// The box bound (`flight_steps`, what a flight that barely differs
+    /// from the hover takes) against the truth: for two pieces of the
+    /// opening (one run, one the mirror image of another) and the
+    /// flight to (1, 2) (whose bound grows to a quarter of the guard),
+    /// sampled initial states flown with the hover's and the flight's
+    /// reference (RK4, h ≤ 1 ms): at every step end the difference of
+    /// their deviations is within the bound, and the flight's state is in
+    /// its tube step. The bound is at most 4 times the largest sampled
+    /// difference in some component (measured: 1.8 times), so a bound
+    /// that much too small would fail here. (The hover's boxes alone,
+    /// about the flight's reference, happen to hold these states: their
+    /// wrapping is wider than the difference.)
+    #[test]
+    fn the_bound_holds_every_sampled_difference_from_the_hover() {
+        let hover = thesis([0, 0]);
+        let prob = thesis([1, 2]);
+        let o = Opening::compute(&hover, &TmConfig::default(), &split_cfg()).unwrap();
+        let n = o.pieces.len();
+        assert_eq!(n, split_cfg().initial_pieces);
+        assert_eq!(o.marks.len(), 7);
+        let p = prob.params;
+        let dev = |leg: &crate::model::Leg, t: f64, x: &[f64; 9]| -> [f64; 9] {
+            let r = reference_state(&reference(&p, leg, t));
+            core::array::from_fn(|i| x[i] - r[i])
+        };
+        let mut worst = 0.0f64;
+        let mut missed = 0usize;
+        // A piece that was run and one that is a mirror image.
+        let boxes: Vec<InitBox> = o.pieces.iter().map(|p| p.b).collect();
+        let map = mirror_map(&boxes, SelfMirrors::of(&hover.leg)).unwrap();
+        let run = (0..n).find(|&i| map[i].0 == i).unwrap();
+        let image = (0..n).find(|&i| map[i].0 != i).unwrap();
+        assert_eq!((0..n).filter(|&i| map[i].0 == i).count(), n / 4);
+        for (i, seed) in [(run, 11u64), (image, 12)] {
+            let pc = &o.pieces[i];
+            let steps = o.grid_boxes(i);
+            assert_eq!(steps.len(), o.ends.len());
+            let fs = flight_steps(&prob, &steps, steps.len());
+            assert_eq!(fs.len(), steps.len(), "every step bounded");
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let mut xs: Vec<[f64; 9]> = (0..512u32)
+                .map(|m| {
+                    core::array::from_fn(|c| {
+                        if m >> c & 1 == 1 {
+                            pc.b.hi[c]
+                        } else {
+                            pc.b.lo[c]
+                        }
+                    })
+                })
+                .collect();
+            xs.extend((0..100).map(|_| -> [f64; 9] {
+                core::array::from_fn(|c| rng.random_range(pc.b.lo[c]..=pc.b.hi[c]))
+            }));
+            let out: Vec<(f64, usize)> = xs
+                .par_iter()
+                .map(|e0| {
+                    let r0 = reference_state(&reference(&p, &prob.leg, 0.0));
+                    let x0: [f64; 9] = core::array::from_fn(|c| r0[c] + e0[c]);
+                    let (mut xh, mut xd) = (x0, x0);
+                    let (mut worst, mut missed) = (0.0f64, 0usize);
+                    for (k, &(t0, t1, e)) in steps.iter().enumerate() {
+                        let n = ((t1 - t0) / 1e-3).ceil() as usize;
+                        xh = simulate(&p, &hover.leg, xh, t0, t1, n, |_, _| {});
+                        xd = simulate(&p, &prob.leg, xd, t0, t1, n, |_, _| {});
+                        let (eh, ed) = (dev(&hover.leg, t1, &xh), dev(&prob.leg, t1, &xd));
+                        let (step, u, _) = &fs[k];
+                        for c in 0..9 {
+                            assert!(e[c].contains(eh[c]), "hover outside its step");
+                            let d = (ed[c] - eh[c]).abs();
+                            assert!(d <= u[c], "t {t1}: |δ_{c}| = {d:e} > {:e}", u[c]);
+                            worst = worst.max(d / u[c]);
+                            assert!(xd[c] >= step.lo[c] && xd[c] <= step.hi[c], "flight outside");
+                        }
+                        missed += (0..9).any(|c| !e[c].contains(ed[c])) as usize;
+                    }
+                    (worst, missed)
+                })
+                .collect();
+            for (w, m) in out {
+                worst = worst.max(w);
+                missed += m;
+            }
+        }
+        eprintln!(
+            "largest sampled |δ| / bound {worst:.3}; {missed} states outside the hover's boxes"
+        );
+        assert!(worst > 0.25, "bound more than 4x loose: {worst}");
     }
 }
