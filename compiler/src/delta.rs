@@ -238,24 +238,25 @@ impl Delta {
                 0.0
             }
         });
-        let pbar = {
-            let mut e0 = [0.0f64; 9];
-            e0[0] = 1.0;
-            e0
+        // (The forcing is `bm`'s column 0: `bm u` with `u` the first unit
+        // vector.)
+        let unit = {
+            let mut u = [0.0f64; 9];
+            u[0] = 1.0;
+            u
         };
         let prad_f = mul_up(&dp, &prad);
         let pmag_f = mul_up(&dp, &pmag);
-        let e_mat = e_d;
         // Deterministic part.
         let a0 = &m.a0;
         let d0 = nalgebra::SVector::<f64, 9>::from_column_slice(&self.d0);
-        let pb = nalgebra::SVector::<f64, 9>::from_column_slice(&pbar);
-        let nd0 = a0 * d0 + (bm.a0 * pb) * h;
+        let u = nalgebra::SVector::<f64, 9>::from_column_slice(&unit);
+        let nd0 = a0 * d0 + (bm.a0 * u) * h;
         let mut ndm = a0 * self.dm;
         for i in 0..9 {
-            let col = m.ai[i] * d0 + (bm.ai[i] * pb) * h;
+            let c = m.ai[i] * d0 + (bm.ai[i] * u) * h;
             for r in 0..9 {
-                ndm[(r, i)] += col[r];
+                ndm[(r, i)] += c[r];
             }
         }
         // The rest, per component.
@@ -268,13 +269,13 @@ impl Delta {
         let quad = mul_up(&sai, &dabs);
         let wrap = mul_up(&m.r, &dmag);
         let hv = |v: &[f64; 9]| v.map(|x| up(x * h));
-        let f_mid = hv(&mul_up(&bm.r, &pbar));
+        let f_mid = hv(&mul_up(&bm.r, &unit));
         let f_var = hv(&prad_f);
-        let f_phi = mul_up(&e_mat, &hv(&pmag_f));
+        let f_phi = mul_up(&e_d, &hv(&pmag_f));
         let am = a0.abs() + sai;
         let bsum = bm.a0.abs() + bm.sum_abs_ai();
         let rnd_d = mul_up(&am, &dmag);
-        let rnd_b = hv(&mul_up(&bsum, &pbar));
+        let rnd_b = hv(&mul_up(&bsum, &unit));
         let (mut gens, res) = affine::propagate(&self.gens, &m);
         for i in 0..9 {
             let rest = quad[i] + wrap[i] + f_mid[i] + f_var[i] + f_phi[i];
