@@ -343,42 +343,33 @@ struct Curvature {
 
 impl Curvature {
     fn over(p: &Params, hover: &[Iv; 9], guard: &[f64; 9]) -> Option<Curvature> {
-        let zero = Iv::point(0.0);
         let eb: [Iv; 9] = core::array::from_fn(|k| hover[k] + Iv::sym(U_CAP * guard[k]));
         let pb: [Iv; 6] = core::array::from_fn(|j| Iv::sym(P_CAP[j]));
-        // Outer partial `o` (a unit seed) on top of the inner ones.
-        let seeded = |v: Dual<Iv>, o: usize| {
-            let mut x = D2::konst(v);
-            x.d[o] = Dual::konst(Iv::point(1.0));
-            x.nz = 1 << o;
-            x
-        };
-        let field = |e: [D2; 9], pv: [D2; 6]| {
-            let rest = [D2::konst(Dual::konst(zero)); 3];
-            let rd =
-                model::feed_forward(p, rest, rest, [pv[0], pv[1], pv[2]], [pv[3], pv[4], pv[5]]);
-            model::deviation_field(p, &rd, &e)
-        };
+        // Unit seeds of the outer partials on top of the inner ones.
+        let one = Iv::point(1.0);
         let konst_p: [D2; 6] = core::array::from_fn(|j| D2::konst(Dual::konst(pb[j])));
-        let g = field(
-            core::array::from_fn(|k| seeded(Dual::var(eb[k], k), k)),
-            konst_p,
+        let g = field_d2(
+            p,
+            &core::array::from_fn(|k| d2(Dual::var(eb[k], k), k, one)),
+            &konst_p,
         );
         let ee = core::array::from_fn(|i| {
             core::array::from_fn(|j| core::array::from_fn(|k| g[i].d[k].d[j].mag()))
         });
         let e_inner: [D2; 9] = core::array::from_fn(|k| D2::konst(Dual::var(eb[k], k)));
-        let g = field(
-            e_inner,
-            core::array::from_fn(|m| seeded(Dual::konst(pb[m]), m)),
+        let g = field_d2(
+            p,
+            &e_inner,
+            &core::array::from_fn(|m| d2(Dual::konst(pb[m]), m, one)),
         );
         let pe = core::array::from_fn(|i| {
             core::array::from_fn(|j| core::array::from_fn(|m| g[i].d[m].d[j].mag()))
         });
         let e_konst: [D2; 9] = core::array::from_fn(|k| D2::konst(Dual::konst(eb[k])));
-        let g = field(
-            e_konst,
-            core::array::from_fn(|m| seeded(Dual::var(pb[m], m), m)),
+        let g = field_d2(
+            p,
+            &e_konst,
+            &core::array::from_fn(|m| d2(Dual::var(pb[m], m), m, one)),
         );
         let pp = core::array::from_fn(|i| {
             core::array::from_fn(|j| core::array::from_fn(|m| g[i].d[m].d[j].mag()))
@@ -421,13 +412,7 @@ impl Curvature {
 impl HoverStep {
     /// Every hover deviation over the step from the piece mirrored by `s`.
     pub(crate) fn deviations(&self, s: &[f64; 9]) -> [Iv; 9] {
-        core::array::from_fn(|i| {
-            if s[i] < 0.0 {
-                -self.rec.dev[i]
-            } else {
-                self.rec.dev[i]
-            }
-        })
+        opening::mirrored(&self.rec.dev, s)
     }
 
     /// The step `rec` of a hover's piece with its `𝔅` (forward
@@ -481,13 +466,20 @@ fn nonneg_up(a: &M9, b: &M9) -> M9 {
 /// value with the partials in the state or in `p` (the inner).
 type D2 = Dual<Dual<Iv>>;
 
-/// A variable of [`D2`]: value `v` (inner partials `inner`), direction
-/// `seed`.
-fn d2(v: Dual<Iv>, seed: Iv) -> D2 {
+/// A variable of [`D2`]: value `v` (with its inner partials) and `seed`
+/// as its outer partial `o`.
+fn d2(v: Dual<Iv>, o: usize, seed: Iv) -> D2 {
     let mut x = D2::konst(v);
-    x.d[0] = Dual::konst(seed);
-    x.nz = 1;
+    x.d[o] = Dual::konst(seed);
+    x.nz = 1 << o;
     x
+}
+
+/// `G(e, p)` in [`D2`], `p = (acc, jerk)`.
+fn field_d2(p: &Params, e: &[D2; 9], pv: &[D2; 6]) -> [D2; 9] {
+    let rest = [D2::konst(Dual::konst(Iv::point(0.0))); 3];
+    let rd = model::feed_forward(p, rest, rest, [pv[0], pv[1], pv[2]], [pv[3], pv[4], pv[5]]);
+    model::deviation_field(p, &rd, e)
 }
 
 /// `ΔJ ≥ |D_e G(e', p') − D_e G(e, 0)|` entrywise for every `e'` of
@@ -496,13 +488,9 @@ fn d2(v: Dual<Iv>, seed: Iv) -> D2 {
 /// hull(0, pv)) · (±ubar, pv)`.
 fn jacobian_shift(p: &Params, around: &[Iv; 9], ubar: &[f64; 9], pv: &[Iv; 6]) -> Option<M9> {
     let zero = Iv::point(0.0);
-    let e: [D2; 9] = core::array::from_fn(|k| d2(Dual::var(around[k], k), Iv::sym(ubar[k])));
-    let pvar = |j: usize| d2(Dual::konst(pv[j].hull(zero)), pv[j]);
-    let acc: [D2; 3] = core::array::from_fn(pvar);
-    let jerk: [D2; 3] = core::array::from_fn(|j| pvar(3 + j));
-    let rest = [D2::konst(Dual::konst(zero)); 3];
-    let rd = model::feed_forward(p, rest, rest, acc, jerk);
-    let g = model::deviation_field(p, &rd, &e);
+    let e: [D2; 9] = core::array::from_fn(|k| d2(Dual::var(around[k], k), 0, Iv::sym(ubar[k])));
+    let ps: [D2; 6] = core::array::from_fn(|j| d2(Dual::konst(pv[j].hull(zero)), 0, pv[j]));
+    let g = field_d2(p, &e, &ps);
     let m = M9::from_fn(|i, k| g[i].d[0].d[k].mag());
     m.iter().all(|x| x.is_finite()).then_some(m)
 }
@@ -513,15 +501,11 @@ fn jacobian_shift(p: &Params, around: &[Iv; 9], ubar: &[f64; 9], pv: &[Iv; 6]) -
 fn forcing_shift(p: &Params, hover: &[Iv; 9], pv: &[Iv; 6]) -> Option<(M9, M9)> {
     let zero = Iv::point(0.0);
     let e: [D2; 9] = core::array::from_fn(|k| D2::konst(Dual::konst(hover[k])));
-    let pvar = |j: usize| {
+    let ps: [D2; 6] = core::array::from_fn(|j| {
         let hl = pv[j].hull(zero);
-        d2(Dual::var(hl, j), hl)
-    };
-    let acc: [D2; 3] = core::array::from_fn(pvar);
-    let jerk: [D2; 3] = core::array::from_fn(|j| pvar(3 + j));
-    let rest = [D2::konst(Dual::konst(zero)); 3];
-    let rd = model::feed_forward(p, rest, rest, acc, jerk);
-    let g = model::deviation_field(p, &rd, &e);
+        d2(Dual::var(hl, j), 0, hl)
+    });
+    let g = field_d2(p, &e, &ps);
     let db = M9::from_fn(|i, j| if j < 6 { g[i].d[0].d[j].mag() } else { 0.0 });
     let dp = M9::from_fn(|i, j| if j < 6 { g[i].v.d[j].mag() } else { 0.0 });
     (db.iter().chain(dp.iter()).all(|x| x.is_finite())).then_some((db, dp))

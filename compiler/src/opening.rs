@@ -126,6 +126,18 @@ pub(crate) struct FlightOpening {
     pub(crate) delta_rel: f64,
 }
 
+/// One piece of the opening as a flight takes it over: its path and
+/// set at the mark, its tube up to there and that tube's largest x/y
+/// half-width, and the size of what its difference left in a box or
+/// zonotope, relative to the guard.
+struct Taken {
+    path: Vec<bool>,
+    st: TmState,
+    steps: Vec<TubeStep>,
+    max_hw: f64,
+    rel: f64,
+}
+
 /// A flight's difference from the hover along one piece (`Opening::delta_run`).
 struct DeltaRun {
     /// At each mark reached, the largest half-width of the difference's
@@ -133,8 +145,7 @@ struct DeltaRun {
     rel: Vec<f64>,
     /// The mark the run was asked to reach, if it did, and the difference
     /// there.
-    at_mark: Option<usize>,
-    delta: Option<Delta>,
+    at: Option<(usize, Delta)>,
     /// The flight's tube over the steps run, and its largest x/y
     /// half-width.
     steps: Vec<TubeStep>,
@@ -303,11 +314,6 @@ impl Opening {
             })
             .collect();
         let latest = allowed.first()?.0;
-        let big_t = prob.leg.duration;
-        let mut k = reach::grid_k_at_or_after(big_t, self.tm_cfg.step, self.marks[latest])?;
-        if reach::grid_time(big_t, self.tm_cfg.step, k) > self.marks[latest] {
-            k -= 1;
-        }
         // A flight that barely differs from the hover (the long flights
         // of a large grid): the box bound alone, cheap, if it stays
         // negligible to the latest mark.
@@ -319,33 +325,19 @@ impl Opening {
             if !(r.len() == n && rel(&r[n - 1].1) <= BOX_ENOUGH) {
                 break;
             }
-            boxed.push(r);
+            let u = r[n - 1].1;
+            let pc = &self.pieces[i];
+            let st = self.states[pc.source][latest].mirrored(&pc.sign);
+            boxed.push(Taken {
+                path: pc.path.clone(),
+                st: st.widened(&u)?,
+                max_hw: r.iter().map(|s| s.2).fold(0.0, f64::max),
+                steps: r.into_iter().map(|s| s.0).collect(),
+                rel: rel(&u),
+            });
         }
         if boxed.len() == chosen.len() {
-            let mut max_hw = prob.guard[0].max(prob.guard[1]);
-            let mut delta_rel = 0.0f64;
-            let mut pieces = Vec::with_capacity(chosen.len());
-            let mut parts = Vec::with_capacity(chosen.len());
-            for (&i, r) in chosen.iter().zip(&boxed) {
-                let u = r[n - 1].1;
-                delta_rel = delta_rel.max(rel(&u));
-                let pc = &self.pieces[i];
-                let st = self.states[pc.source][latest].mirrored(&pc.sign);
-                pieces.push((pc.path.clone(), st.widened(&u)?));
-                max_hw = r.iter().map(|s| s.2).fold(max_hw, f64::max);
-                parts.push(r.iter().map(|s| s.0.clone()).collect::<Vec<_>>());
-            }
-            let refs: Vec<&[TubeStep]> = parts.iter().map(|s| &s[..]).collect();
-            return Some(FlightOpening {
-                pieces,
-                images,
-                steps: split::union(&refs),
-                max_hw,
-                k,
-                t: self.marks[latest],
-                whole: latest + 1 == self.marks.len(),
-                delta_rel,
-            });
+            return self.taken_at(prob, latest, images, boxed);
         }
         // Per piece: its difference run to the latest such mark (or as far
         // as it holds), the zonotope's size at each mark.
@@ -363,37 +355,54 @@ impl Opening {
             runs.push(r);
         }
         let (m, _) = feasible[0];
-        let t = self.marks[m];
-        let mut max_hw = prob.guard[0].max(prob.guard[1]);
-        let mut delta_rel = 0.0f64;
-        let mut pieces = Vec::with_capacity(chosen.len());
-        let mut parts = Vec::with_capacity(chosen.len());
+        let n = self.ends.iter().position(|&e| e == self.marks[m])? + 1;
+        let mut taken = Vec::with_capacity(chosen.len());
         for (&i, r) in chosen.iter().zip(runs) {
             // (An earlier mark than the run's: run again to there.)
-            let r = if r.at_mark == Some(m) {
-                r
-            } else {
-                self.delta_run(prob, i, m)
+            let r = match r.at {
+                Some((at, _)) if at == m => r,
+                _ => self.delta_run(prob, i, m),
             };
-            let dl = r.delta.as_ref()?;
-            delta_rel = delta_rel.max(rel(dl.hull()));
+            let (_, dl) = r.at.as_ref()?;
             let pc = &self.pieces[i];
             let st = self.states[pc.source][m].mirrored(&pc.sign);
-            pieces.push((pc.path.clone(), st.shifted(&dl.d0, &dl.dm, &dl.gens)?));
-            let n = self.ends.iter().position(|&e| e == t)? + 1;
-            let steps = on_grid(&r.steps, &self.ends[..n])?;
-            max_hw = r.max_hw.max(max_hw);
-            parts.push(steps);
+            taken.push(Taken {
+                path: pc.path.clone(),
+                st: st.shifted(&dl.d0, &dl.dm, &dl.gens)?,
+                steps: on_grid(&r.steps, &self.ends[..n])?,
+                max_hw: r.max_hw,
+                rel: rel(dl.hull()),
+            });
         }
-        let refs: Vec<&[TubeStep]> = parts.iter().map(|s| &s[..]).collect();
+        self.taken_at(prob, m, images, taken)
+    }
+
+    /// The opening as the flight takes it over at mark `m`, from its
+    /// pieces there.
+    fn taken_at(
+        &self,
+        prob: &FlightProblem,
+        m: usize,
+        images: usize,
+        taken: Vec<Taken>,
+    ) -> Option<FlightOpening> {
+        let t = self.marks[m];
+        let big_t = prob.leg.duration;
         let mut k = reach::grid_k_at_or_after(big_t, self.tm_cfg.step, t)?;
         if reach::grid_time(big_t, self.tm_cfg.step, k) > t {
             k -= 1;
         }
+        let max_hw = taken
+            .iter()
+            .map(|p| p.max_hw)
+            .fold(prob.guard[0].max(prob.guard[1]), f64::max);
+        let delta_rel = taken.iter().map(|p| p.rel).fold(0.0, f64::max);
+        let refs: Vec<&[TubeStep]> = taken.iter().map(|p| &p.steps[..]).collect();
+        let steps = split::union(&refs);
         Some(FlightOpening {
-            pieces,
+            pieces: taken.into_iter().map(|p| (p.path, p.st)).collect(),
             images,
-            steps: split::union(&refs),
+            steps,
             max_hw,
             k,
             t,
@@ -432,8 +441,7 @@ impl Opening {
         let pc = &self.pieces[i];
         let mut out = DeltaRun {
             rel: Vec::new(),
-            at_mark: None,
-            delta: None,
+            at: None,
             steps: Vec::new(),
             max_hw: 0.0,
         };
@@ -467,8 +475,7 @@ impl Opening {
                     .fold(0.0, f64::max);
                 out.rel.push(rel);
                 if next_mark == upto {
-                    out.at_mark = Some(upto);
-                    out.delta = Some(dl);
+                    out.at = Some((upto, dl));
                     break;
                 }
                 next_mark += 1;
@@ -517,7 +524,7 @@ fn mirror_map(boxes: &[InitBox], own: SelfMirrors) -> Option<Vec<(usize, [f64; 9
 }
 
 /// The image of a box under the mirror `x ↦ s ⊙ x` (exact).
-fn mirrored(e: &[Iv; 9], s: &[f64; 9]) -> [Iv; 9] {
+pub(crate) fn mirrored(e: &[Iv; 9], s: &[f64; 9]) -> [Iv; 9] {
     core::array::from_fn(|i| {
         if s[i] < 0.0 {
             Iv::new(-e[i].hi, -e[i].lo)
@@ -815,6 +822,56 @@ mod tests {
         assert!(o.for_flight(&other, &tm_cfg, &cfg, own, &share).is_none());
     }
 
+    /// The opening, the flight to (1, 2) (whose box bound grows to a
+    /// quarter of the guard), and two of its pieces, one that was run and
+    /// one a mirror image of another, each with the piece it is the image
+    /// of and a seed: what the tests against sampled pairs of flights
+    /// share.
+    struct Pairs {
+        hover: FlightProblem,
+        prob: FlightProblem,
+        o: Opening,
+        pieces: [(usize, usize, u64); 2],
+    }
+
+    fn pairs() -> Pairs {
+        let hover = thesis([0, 0]);
+        let prob = thesis([1, 2]);
+        let o = Opening::compute(&hover, &TmConfig::default(), &split_cfg()).unwrap();
+        let n = o.pieces.len();
+        assert_eq!(n, split_cfg().initial_pieces);
+        assert_eq!(o.marks.len(), 7);
+        let boxes: Vec<InitBox> = o.pieces.iter().map(|p| p.b).collect();
+        let map = mirror_map(&boxes, SelfMirrors::of(&hover.leg)).unwrap();
+        let run = (0..n).find(|&i| map[i].0 == i).unwrap();
+        let image = (0..n).find(|&i| map[i].0 != i).unwrap();
+        assert_eq!((0..n).filter(|&i| map[i].0 == i).count(), n / 4);
+        Pairs {
+            hover,
+            prob,
+            o,
+            pieces: [(run, run, 11), (image, map[image].0, 12)],
+        }
+    }
+
+    /// The state `x`'s deviation from `leg`'s reference at `t`.
+    fn deviation(p: &Params, leg: &crate::model::Leg, t: f64, x: &[f64; 9]) -> [f64; 9] {
+        let r = reference_state(&reference(p, leg, t));
+        core::array::from_fn(|i| x[i] - r[i])
+    }
+
+    /// The 512 corners of the box `b` and 100 uniform states in it.
+    fn piece_samples(b: &InitBox, seed: u64) -> Vec<[f64; 9]> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut xs: Vec<[f64; 9]> = (0..512u32)
+            .map(|m| core::array::from_fn(|c| if m >> c & 1 == 1 { b.hi[c] } else { b.lo[c] }))
+            .collect();
+        xs.extend((0..100).map(|_| -> [f64; 9] {
+            core::array::from_fn(|c| rng.random_range(b.lo[c]..=b.hi[c]))
+        }));
+        xs
+    }
+
     /// The difference against the truth: for two pieces of the opening
     /// (one run, one the mirror image of another) and the flight to (1, 2),
     /// sampled initial states flown with the hover's and the flight's
@@ -827,31 +884,22 @@ mod tests {
     /// 5.5 times).
     #[test]
     fn the_difference_holds_every_sampled_difference_from_the_hover() {
-        let hover = thesis([0, 0]);
-        let prob = thesis([1, 2]);
-        let o = Opening::compute(&hover, &TmConfig::default(), &split_cfg()).unwrap();
-        let n = o.pieces.len();
-        assert_eq!(n, split_cfg().initial_pieces);
-        assert_eq!(o.marks.len(), 7);
+        let Pairs {
+            hover,
+            prob,
+            o,
+            pieces,
+        } = pairs();
         let p = prob.params;
-        let dev = |leg: &crate::model::Leg, t: f64, x: &[f64; 9]| -> [f64; 9] {
-            let r = reference_state(&reference(&p, leg, t));
-            core::array::from_fn(|i| x[i] - r[i])
-        };
+        let dev = |leg: &crate::model::Leg, t: f64, x: &[f64; 9]| deviation(&p, leg, t, x);
         let (mut worst, mut affine_share) = (0.0f64, 0.0f64);
-        // A piece that was run and one that is a mirror image.
-        let boxes: Vec<InitBox> = o.pieces.iter().map(|p| p.b).collect();
-        let map = mirror_map(&boxes, SelfMirrors::of(&hover.leg)).unwrap();
-        let run = (0..n).find(|&i| map[i].0 == i).unwrap();
-        let image = (0..n).find(|&i| map[i].0 != i).unwrap();
-        assert_eq!((0..n).filter(|&i| map[i].0 == i).count(), n / 4);
-        for (i, seed) in [(run, 11u64), (image, 12)] {
+        for (i, of, seed) in pieces {
             let pc = &o.pieces[i];
             let hs = &o.flows[pc.source];
             let last = o.marks.len() - 1;
             let r = o.delta_run(&prob, i, last);
             assert_eq!(
-                r.at_mark,
+                r.at.as_ref().map(|a| a.0),
                 Some(last),
                 "the difference is bounded throughout"
             );
@@ -864,28 +912,14 @@ mod tests {
             }
             assert_eq!(deltas.len(), r.steps.len());
             // The source piece's box: ξ of a state of this piece.
-            let src = &o.pieces[map[i].0].b;
+            let src = &o.pieces[of].b;
             let xi_of = |e0: &[f64; 9]| -> [f64; 9] {
                 core::array::from_fn(|c| {
                     let x = pc.sign[c] * e0[c];
                     (x - 0.5 * (src.lo[c] + src.hi[c])) / (0.5 * (src.hi[c] - src.lo[c]))
                 })
             };
-            let mut rng = ChaCha8Rng::seed_from_u64(seed);
-            let mut xs: Vec<[f64; 9]> = (0..512u32)
-                .map(|m| {
-                    core::array::from_fn(|c| {
-                        if m >> c & 1 == 1 {
-                            pc.b.hi[c]
-                        } else {
-                            pc.b.lo[c]
-                        }
-                    })
-                })
-                .collect();
-            xs.extend((0..100).map(|_| -> [f64; 9] {
-                core::array::from_fn(|c| rng.random_range(pc.b.lo[c]..=pc.b.hi[c]))
-            }));
+            let xs = piece_samples(&pc.b, seed);
             let out: Vec<(f64, f64)> = xs
                 .par_iter()
                 .map(|e0| {
@@ -953,46 +987,23 @@ mod tests {
     /// wrapping is wider than the difference.)
     #[test]
     fn the_bound_holds_every_sampled_difference_from_the_hover() {
-        let hover = thesis([0, 0]);
-        let prob = thesis([1, 2]);
-        let o = Opening::compute(&hover, &TmConfig::default(), &split_cfg()).unwrap();
-        let n = o.pieces.len();
-        assert_eq!(n, split_cfg().initial_pieces);
-        assert_eq!(o.marks.len(), 7);
+        let Pairs {
+            hover,
+            prob,
+            o,
+            pieces,
+        } = pairs();
         let p = prob.params;
-        let dev = |leg: &crate::model::Leg, t: f64, x: &[f64; 9]| -> [f64; 9] {
-            let r = reference_state(&reference(&p, leg, t));
-            core::array::from_fn(|i| x[i] - r[i])
-        };
+        let dev = |leg: &crate::model::Leg, t: f64, x: &[f64; 9]| deviation(&p, leg, t, x);
         let mut worst = 0.0f64;
         let mut missed = 0usize;
-        // A piece that was run and one that is a mirror image.
-        let boxes: Vec<InitBox> = o.pieces.iter().map(|p| p.b).collect();
-        let map = mirror_map(&boxes, SelfMirrors::of(&hover.leg)).unwrap();
-        let run = (0..n).find(|&i| map[i].0 == i).unwrap();
-        let image = (0..n).find(|&i| map[i].0 != i).unwrap();
-        assert_eq!((0..n).filter(|&i| map[i].0 == i).count(), n / 4);
-        for (i, seed) in [(run, 11u64), (image, 12)] {
+        for (i, _, seed) in pieces {
             let pc = &o.pieces[i];
             let steps = o.grid_boxes(i);
             assert_eq!(steps.len(), o.ends.len());
             let fs = flight_steps(&prob, &steps, steps.len());
             assert_eq!(fs.len(), steps.len(), "every step bounded");
-            let mut rng = ChaCha8Rng::seed_from_u64(seed);
-            let mut xs: Vec<[f64; 9]> = (0..512u32)
-                .map(|m| {
-                    core::array::from_fn(|c| {
-                        if m >> c & 1 == 1 {
-                            pc.b.hi[c]
-                        } else {
-                            pc.b.lo[c]
-                        }
-                    })
-                })
-                .collect();
-            xs.extend((0..100).map(|_| -> [f64; 9] {
-                core::array::from_fn(|c| rng.random_range(pc.b.lo[c]..=pc.b.hi[c]))
-            }));
+            let xs = piece_samples(&pc.b, seed);
             let out: Vec<(f64, usize)> = xs
                 .par_iter()
                 .map(|e0| {

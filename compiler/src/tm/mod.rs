@@ -183,7 +183,7 @@ const REF_CACHE_MAX: usize = 1 << 16;
 /// which are the key), so remembering them changes nothing
 /// but time (its zero coefficients are +0 where the computed ones may be
 /// −0; every operation treats them alike).
-pub(crate) fn reference_tm_remembered<const N: usize>(
+fn reference_tm_remembered<const N: usize>(
     p: &Params,
     leg: &Leg,
     t0: f64,
@@ -383,7 +383,7 @@ fn validate<const N: usize>(
 /// coefficients, at `cfg.jacobian_order`), kept affine in `ξ` or as ranges
 /// (`cfg.affine_errors`), and entrywise never looser than the interval
 /// Jacobian `jac_iv` over the a-priori box (`jac0` its midpoint–radius form).
-pub(crate) fn tm_jacobian<const N: usize, const S: usize>(
+fn tm_jacobian<const N: usize, const S: usize>(
     p: &Params,
     cfg: &TmConfig,
     rf_tm: &RefPoint<TmN<S>>,
