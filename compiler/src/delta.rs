@@ -43,15 +43,20 @@
 //! * `Φ_d − Φ_h = ∫ Φ_d(t1, s)(J_d − J_h)(s) Φ_h(s, t0) ds`, so `Φ_d ∈
 //!   M_h(ξ) ± h (I + E_d) ΔJ (I + E_h)` (`E_d = exp(hA) − I`, `A ≥ |J_d|`
 //!   over the step's box grown by `Ū`, as in `tm`);
-//! * with `p(s) = p̄ + q(s)`, `p̄ = mid(P)`, `|q| ≤ rad(P)`, and `(1/h) ∫
-//!   B ds p̄ ∈ 𝔅(ξ) p̄ ± ΔB |p̄|` (convex):
+//! * with `p(s) = p̄ + q(s)`, `p̄ = mid(P)`, `|q| ≤ rad(P)`: `b(s) ∈
+//!   𝔅(ξ) p̄ ± ε̄` for every `s`, `ε̄ = (R_𝔅 + ΔB)|p̄| + |D_p G| rad(P)`;
+//! * `Φ_d(t1, s) ∈ I + (t1 − s)(J_c ± W)` ([`first_order`]; `J_c ± ρ`
+//!   the interval Jacobian over the step, `W = ρ + E_d A`), and `∫ (t1 −
+//!   s) ds = h²/2`, so with `K = I + (h/2) J_c`:
 //!
 //! ```text
-//! ∫ Φ_d b ds ∈ h (𝔅0 + Σ ξ_i 𝔅_i) p̄ ± h [(R_𝔅 + ΔB)|p̄| + |D_p G| rad(P)] ± E_d h |D_p G| |P|
+//! ∫ Φ_d b ds ∈ h K (𝔅0 + Σ ξ_i 𝔅_i) p̄ ± h (I + (h/2)|J_c|) ε̄ ± (h²/2) W |D_p G| |P|
 //! Φ_d (d0 + D ξ) ∈ M0 d0 + (M0 D + [M_i d0]) ξ + Σ_i ξ_i M_i D ξ ± R_d (|d0| + |D| 1)
 //! ```
 //!
-//! so `d0 ← M0 d0 + h 𝔅0 p̄`, `D ← M0 D + [M_i d0] + h [𝔅_i p̄]`, the
+//! (Bounding all of `Φ_d − I` by `E_d` instead, as before, left
+//! `E_d h |D_p G| |P| ≈ h² A |D_p G| |P|`, with `𝔅`'s rest the largest of the medium
+//! flights'.) So `d0 ← M0 d0 + h K 𝔅0 p̄`, `D ← M0 D + [M_i d0] + h [K 𝔅_i p̄]`, the
 //! zonotope mapped by `affine::propagate`, and the rest — the quadratic
 //! term (`≤ Σ|M_i| |D| 1`), `R_d`'s part, the forcing's rest and the
 //! roundings of the new coefficients (sums of ≤ 27 products: `γ_27 ≤
@@ -79,6 +84,8 @@ use crate::tm::lohner::{ERR, M9, MAX_STEP_NORM, MR, TINY};
 use crate::tm::poly::{TmN, NC1};
 use crate::tm::{self, FlowRecord};
 
+type V9 = nalgebra::SVector<f64, 9>;
+
 /// Most generators of the difference's zonotope.
 const MAX_GENERATORS: usize = 64;
 
@@ -98,6 +105,10 @@ pub(crate) struct DeltaStep {
     pub(crate) hover: [Iv; 9],
     /// The flight's reference over the step.
     pub(crate) rf: RefPoint<Iv>,
+    /// `(J_c, W)` of [`first_order`] for the step (kept for the test
+    /// that checks it against sampled flows).
+    #[cfg_attr(not(test), allow(dead_code))]
+    pub(crate) first: (M9, M9),
 }
 
 /// `x` rounded up past the rounding of the few operations that made it.
@@ -183,6 +194,7 @@ impl Delta {
             return None;
         }
         let e_d = tm::exp_minus_identity(&n_abs, norm);
+        let (jc, wm) = first_order(&jac0, &e_d);
         // Within the caps, from the hover's curvature bounds (shared by
         // every flight); otherwise for this flight alone.
         let capped = p_capped && (0..9).all(|k| over[k] <= U_CAP * prob.guard[k]);
@@ -206,31 +218,26 @@ impl Delta {
             ai: mh.ai,
             r: (mh.r + corr * h).map(up),
         };
-        // The forcing along p̄: column 0 of an affine matrix.
+        // The forcing along p̄, `𝔅(ξ) p̄ ∈ c0 + Σ ξ_v cv ± cr` (each
+        // coefficient a 6-term sum: its rounding in `cr`).
         let bh = mirrored_affm(&hs.b, s, &sp);
         let pbar: [f64; 9] = core::array::from_fn(|j| if j < 6 { pv[j].mid() } else { 0.0 });
         let pabs = pbar.map(f64::abs);
-        let pb = nalgebra::SVector::<f64, 9>::from_column_slice(&pbar);
-        let col = |a: &M9| a * pb;
-        let mut bm = AffM {
-            a0: M9::zeros(),
-            ai: [M9::zeros(); 9],
-            r: M9::zeros(),
-        };
-        let c0 = col(&bh.a0);
-        let bsum_h = bh.a0.abs() + bh.sum_abs_ai();
+        let pb = V9::from_column_slice(&pbar);
+        let fround = mul_up(&(bh.a0.abs() + bh.sum_abs_ai()), &pabs);
         let fr = mul_up(&(bh.r + db), &pabs);
-        let fround = mul_up(&bsum_h, &pabs);
-        for i in 0..9 {
-            bm.a0[(i, 0)] = c0[i];
-            bm.r[(i, 0)] = up(fr[i] + 2.0 * ERR * fround[i]);
-        }
-        for v in 0..9 {
-            let cv = col(&bh.ai[v]);
-            for i in 0..9 {
-                bm.ai[v][(i, 0)] = cv[i];
-            }
-        }
+        let cr: [f64; 9] = core::array::from_fn(|i| up(fr[i] + 2.0 * ERR * fround[i]));
+        // Its integral along the flight's flow (module doc): with `Φ_d(t1,
+        // s) = I + (t1 − s)(J_c + Ξ(s))`, `|Ξ| ≤ ρ + E_d A`, the part of
+        // first order in `h` is `K = I + (h/2) J_c` applied to `h 𝔅 p̄`
+        // (rounding of `K` and of the products in `kr`).
+        let kmat = M9::identity() + jc * (0.5 * h);
+        let kbar = (M9::identity() + jc.abs() * (0.5 * h)).map(up);
+        let b0 = bh.a0 * pb;
+        let bv: [V9; 9] = core::array::from_fn(|v| bh.ai[v] * pb);
+        let c0 = kmat * b0;
+        let cv: [V9; 9] = core::array::from_fn(|v| kmat * bv[v]);
+        let kr = mul_up(&kbar, &coef_sum(&b0, &bv)).map(|x| up(3.0 * ERR * x));
         let prad: [f64; 9] = core::array::from_fn(|j| {
             if j < 6 {
                 up((pv[j].hi - pbar[j]).max(pbar[j] - pv[j].lo))
@@ -238,23 +245,15 @@ impl Delta {
                 0.0
             }
         });
-        // (The forcing is `bm`'s column 0: `bm u` with `u` the first unit
-        // vector.)
-        let unit = {
-            let mut u = [0.0f64; 9];
-            u[0] = 1.0;
-            u
-        };
         let prad_f = mul_up(&dp, &prad);
         let pmag_f = mul_up(&dp, &pmag);
         // Deterministic part.
         let a0 = &m.a0;
-        let d0 = nalgebra::SVector::<f64, 9>::from_column_slice(&self.d0);
-        let u = nalgebra::SVector::<f64, 9>::from_column_slice(&unit);
-        let nd0 = a0 * d0 + (bm.a0 * u) * h;
+        let d0 = V9::from_column_slice(&self.d0);
+        let nd0 = a0 * d0 + c0 * h;
         let mut ndm = a0 * self.dm;
         for i in 0..9 {
-            let c = m.ai[i] * d0 + (bm.ai[i] * u) * h;
+            let c = m.ai[i] * d0 + cv[i] * h;
             for r in 0..9 {
                 ndm[(r, i)] += c[r];
             }
@@ -269,13 +268,15 @@ impl Delta {
         let quad = mul_up(&sai, &dabs);
         let wrap = mul_up(&m.r, &dmag);
         let hv = |v: &[f64; 9]| v.map(|x| up(x * h));
-        let f_mid = hv(&mul_up(&bm.r, &unit));
-        let f_var = hv(&prad_f);
-        let f_phi = mul_up(&e_d, &hv(&pmag_f));
+        // `𝔅`'s rest and `p`'s variation, through `I + (h/2)|J_c|`; the
+        // flow's rest `(h²/2)(ρ + E_d A) |D_p G| |P|`.
+        let f_mid = hv(&mul_up(&kbar, &cr));
+        let f_var = hv(&mul_up(&kbar, &prad_f));
+        let f_phi = mul_up(&wm, &pmag_f).map(|x| up(up(x * h) * (0.5 * h)));
         let am = a0.abs() + sai;
-        let bsum = bm.a0.abs() + bm.sum_abs_ai();
         let rnd_d = mul_up(&am, &dmag);
-        let rnd_b = hv(&mul_up(&bsum, &unit));
+        let rnd_b = hv(&coef_sum(&c0, &cv));
+        let f_mid: [f64; 9] = core::array::from_fn(|i| up(f_mid[i] + up(kr[i] * h)));
         let (mut gens, res) = affine::propagate(&self.gens, &m);
         for i in 0..9 {
             let rest = quad[i] + wrap[i] + f_mid[i] + f_var[i] + f_phi[i];
@@ -306,6 +307,7 @@ impl Delta {
                 over,
                 hover,
                 rf: rf_iv,
+                first: (jc, wm),
             },
         ))
     }
@@ -419,7 +421,8 @@ impl HoverStep {
     /// differentiation in `p` at `p = 0`, over Taylor models).
     pub(crate) fn of(p: &Params, guard: &[f64; 9], rec: FlowRecord) -> Option<HoverStep> {
         // At order 1: its part affine in `ξ` is what is kept, and order 2
-        // costs the opening half again for 0.25% narrower medium flights.
+        // bought 0.3% narrower medium flights for builds no faster (4×4
+        // at MODEL.md's guard: 5.3–6.3 s against 5.5–5.7 s).
         let b = forcing_of::<{ NC1 }>(p, &rec, 1)?;
         let curv = Curvature::over(p, &rec.dev, guard)?;
         Some(HoverStep { rec, b, curv })
@@ -454,6 +457,28 @@ fn mirrored_affm(a: &AffM, sl: &[f64; 9], sr: &[f64; 9]) -> AffM {
         ai: core::array::from_fn(|v| flip(&a.ai[v])),
         r: a.r,
     }
+}
+
+/// `(J_c, W)` with `Φ_d(t1, s) ∈ I + (t1 − s)(J_c ± W)` entrywise for
+/// every `s` of a step over which every Jacobian along the flight lies in
+/// `jac` (`J_c ± ρ`) and `|Φ_d(t1, r) − I| ≤ e_d` for every `r`: from
+/// `Φ_d(t1, s) − I = ∫_s^{t1} Φ_d(t1, r) J_d(r) dr` (the adjoint equation
+/// `∂_s Φ(t1, s) = −Φ(t1, s) J(s)`) with `∫_s^{t1} J_d ∈ (t1 − s)(J_c ±
+/// ρ)` (convex) and `|(Φ_d − I) J_d| ≤ E_d A`, `A = |J_c| + ρ`. So the
+/// flow's part of first order in `t1 − s` is carried exactly, and only
+/// `J_d`'s spread over the step and the second order are bounded.
+pub(crate) fn first_order(jac: &MR, e_d: &M9) -> (M9, M9) {
+    let a = (jac.mid.abs() + jac.rad).map(up);
+    let w = (jac.rad + nonneg_up(e_d, &a)).map(up);
+    (jac.mid, w)
+}
+
+/// `|c0| + Σ_v |cv|`, rounded up (the magnitude of `c0 + Σ ξ_v cv`).
+fn coef_sum(c0: &V9, cv: &[V9; 9]) -> [f64; 9] {
+    core::array::from_fn(|i| {
+        let a = c0[i].abs() + cv.iter().map(|c| c[i].abs()).sum::<f64>();
+        up(a * (1.0 + 1e-12))
+    })
 }
 
 /// `A B` for non-negative `A`, `B`, rounded up.

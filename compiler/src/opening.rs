@@ -973,6 +973,79 @@ mod tests {
         );
     }
 
+    /// The flight's fundamental matrix over a step against the truth
+    /// (`delta::first_order`, on which the forcing's integral rests): for
+    /// the two pieces of [`pairs`] and a sixth of their sampled flights to
+    /// (1, 2), at every fourth step `[t0, t1]` and at `s = t0`, `t0 + h/3`,
+    /// `t0 + 2h/3`, `Φ_d(t1, s)` by central differences of RK4 flows (ε =
+    /// 1e-5, h ≤ 1 ms) lies in `I + (t1 − s)(J_c ± W)` entrywise. The bound
+    /// is at most 20 times the largest sampled departure from `I + (t1 −
+    /// s) J_c` in some entry (measured: 1.25 times; with `W`'s `ρ` part
+    /// scaled by 0.7 it fails).
+    #[test]
+    fn the_flow_over_a_step_is_first_order_within_its_bound() {
+        let Pairs {
+            prob, o, pieces, ..
+        } = pairs();
+        let p = prob.params;
+        let steps = |a: f64, b: f64| (((b - a) / 1e-3).ceil() as usize).max(1);
+        let fly =
+            |x: [f64; 9], a: f64, b: f64| simulate(&p, &prob.leg, x, a, b, steps(a, b), |_, _| {});
+        let mut worst = 0.0f64;
+        for (i, _, seed) in pieces {
+            let pc = &o.pieces[i];
+            let mut dl = Delta::zero();
+            let mut firsts = Vec::new();
+            for hs in &o.flows[pc.source] {
+                let (next, ds) = dl.step(&prob, hs, &pc.sign).unwrap();
+                firsts.push((hs.rec.t0, hs.rec.t1, ds.first));
+                dl = next;
+            }
+            let xs: Vec<[f64; 9]> = piece_samples(&pc.b, seed).into_iter().step_by(6).collect();
+            let out: Vec<f64> = xs
+                .par_iter()
+                .map(|e0| {
+                    let r0 = reference_state(&reference(&p, &prob.leg, 0.0));
+                    let mut x: [f64; 9] = core::array::from_fn(|c| r0[c] + e0[c]);
+                    let mut worst = 0.0f64;
+                    for (k, &(t0, t1, (jc, w))) in firsts.iter().enumerate() {
+                        for frac in [0.0, 1.0 / 3.0, 2.0 / 3.0].iter().filter(|_| k % 4 == 0) {
+                            let s = t0 + frac * (t1 - t0);
+                            let xs = if s > t0 { fly(x, t0, s) } else { x };
+                            let eps = 1e-5;
+                            let len = t1 - s;
+                            for j in 0..9 {
+                                let (mut a, mut b) = (xs, xs);
+                                a[j] += eps;
+                                b[j] -= eps;
+                                let (fa, fb) = (fly(a, s, t1), fly(b, s, t1));
+                                for r in 0..9 {
+                                    let phi = (fa[r] - fb[r]) / (2.0 * eps);
+                                    let id = if r == j { 1.0 } else { 0.0 };
+                                    let dep = (phi - id - len * jc[(r, j)]).abs();
+                                    let bound = len * w[(r, j)];
+                                    // (The differences' own error.)
+                                    assert!(
+                                        dep <= bound + 1e-7,
+                                        "t {s}..{t1}: Φ_{r}{j} − δ − (t1 − s) J_c = {dep:e} > {bound:e}"
+                                    );
+                                    if bound > 1e-6 {
+                                        worst = worst.max(dep / bound);
+                                    }
+                                }
+                            }
+                        }
+                        x = fly(x, t0, t1);
+                    }
+                    worst
+                })
+                .collect();
+            worst = out.into_iter().fold(worst, f64::max);
+        }
+        eprintln!("largest sampled departure of Φ_d from its first order / bound {worst:.3}");
+        assert!(worst > 0.05, "W more than 20x loose: {worst}");
+    }
+
     /// The box bound (`flight_steps`, what a flight that barely differs
     /// from the hover takes) against the truth: for two pieces of the
     /// opening (one run, one the mirror image of another) and the
