@@ -463,13 +463,14 @@ struct StepOut<const N: usize> {
 /// One step of a set's flow, kept for what is computed along it later
 /// (`opening`: a flight's difference from the hover): every solution
 /// from the set at `t0` lies, at `t0 + (t1 − t0) τ`, in `x(ξ, τ) ±
-/// zstep` (the validated flow at the Jacobian's order, its higher terms
-/// in the remainders).
+/// zstep` (the validated flow at order 1, all that `delta`'s forcing
+/// keeps of it: its higher terms in the remainders, a sixth of the
+/// storage of order 2).
 #[derive(Clone, Debug)]
 pub(crate) struct FlowRecord {
     pub(crate) t0: f64,
     pub(crate) t1: f64,
-    pub(crate) x: [poly::Tm2; 9],
+    pub(crate) x: [poly::TmN<{ poly::NC1 }>; 9],
     pub(crate) zstep: [f64; 9],
     /// For each `ξ`, the fundamental matrix of the variational equation
     /// along every such solution over the step lies in `m(ξ)`, and `|Y(s)
@@ -875,7 +876,7 @@ impl<const N: usize> reach::Integrator for TmEngine<'_, '_, N> {
             rec.push(FlowRecord {
                 t0,
                 t1,
-                x: core::array::from_fn(|i| out.flow[i].narrow::<{ poly::NC2 }>(2)),
+                x: core::array::from_fn(|i| out.flow[i].narrow::<{ poly::NC1 }>(1)),
                 zstep: out.zstep,
                 m: out.m.clone(),
                 e: out.e,
