@@ -46,8 +46,19 @@ fn grid_specs_load_with_defaults_written_out() {
             (5.0, 15.0, 10.0)
         );
     }
-    let t = load_spec(&scenarios_dir().join("grid4x4-thesis-guard.toml")).unwrap();
-    assert_eq!(t.guard, GuardSpec::default());
+    // The MODEL.md-guard counterparts: the same grids and drone, MODEL.md's
+    // guard box.
+    for (stem, n) in [
+        ("grid4x4-thesis-guard", 4),
+        ("grid16x16-thesis-guard", 16),
+        ("grid32x32-thesis-guard", 32),
+    ] {
+        let t = load_spec(&scenarios_dir().join(format!("{stem}.toml")))
+            .unwrap_or_else(|e| panic!("{stem}: {e}"));
+        assert_eq!((t.grid.rows, t.grid.cols), (n, n), "{stem}");
+        assert_eq!(t.drone, DroneSpec::default(), "{stem}");
+        assert_eq!(t.guard, GuardSpec::default(), "{stem}");
+    }
 }
 
 #[test]
