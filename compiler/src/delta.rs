@@ -422,29 +422,31 @@ impl HoverStep {
     /// The step `rec` of a hover's piece with its `𝔅` (forward
     /// differentiation in `p` at `p = 0`, over Taylor models).
     pub(crate) fn of(p: &Params, guard: &[f64; 9], rec: FlowRecord) -> Option<HoverStep> {
-        // At order 1: its part affine in `ξ` is what is kept, and order 2
-        // bought 0.3% narrower medium flights for builds no faster (4×4
-        // at MODEL.md's guard: 5.3–6.3 s against 5.5–5.7 s).
-        let b = forcing_of::<{ NC1 }>(p, &rec, 1)?;
+        // At order 1 (as the flows are kept): its part affine in `ξ` is
+        // what is kept, and order 2 bought 0.3% narrower medium flights
+        // for builds no faster (4×4 at MODEL.md's guard: 5.3–6.3 s against
+        // 5.5–5.7 s).
+        let b = forcing_of(p, &rec)?;
         let curv = Curvature::over(p, &rec.dev, guard)?;
         Some(HoverStep { rec, b, curv })
     }
 }
 
+/// The Taylor models of [`FlowRecord::x`] (order 1).
+type Tm1 = TmN<NC1>;
+
 /// `𝔅(ξ) ∋ D_p G(e, 0)` for every `e` of `rec`'s `x ± zstep` (columns
-/// 0..6), on Taylor models of order `order` in storage of `N`.
-fn forcing_of<const N: usize>(p: &Params, rec: &FlowRecord, order: usize) -> Option<AffM> {
-    let zero = TmN::<N>::constant(0.0);
-    let acc: [Dual<TmN<N>>; 3] = core::array::from_fn(|j| Dual::var(zero, j));
-    let jerk: [Dual<TmN<N>>; 3] = core::array::from_fn(|j| Dual::var(zero, 3 + j));
+/// 0..6), on its order-1 models.
+fn forcing_of(p: &Params, rec: &FlowRecord) -> Option<AffM> {
+    let zero = Tm1::constant(0.0);
+    let acc: [Dual<Tm1>; 3] = core::array::from_fn(|j| Dual::var(zero, j));
+    let jerk: [Dual<Tm1>; 3] = core::array::from_fn(|j| Dual::var(zero, 3 + j));
     let rest = [Dual::konst(zero); 3];
     let rd = model::feed_forward(p, rest, rest, acc, jerk);
-    let ed: [Dual<TmN<N>>; 9] = core::array::from_fn(|i| {
-        let x = rec.x[i].narrow::<N>(order);
-        Dual::konst(x.tau_folded().add_iv(Iv::sym(rec.zstep[i])))
-    });
+    let ed: [Dual<Tm1>; 9] =
+        core::array::from_fn(|i| Dual::konst(rec.x[i].tau_folded().add_iv(Iv::sym(rec.zstep[i]))));
     let g = model::deviation_field(p, &rd, &ed);
-    let cols: [[TmN<N>; 9]; 9] =
+    let cols: [[Tm1; 9]; 9] =
         core::array::from_fn(|i| core::array::from_fn(|j| if j < 6 { g[i].d[j] } else { zero }));
     let b = AffM::from_tms(&cols)?;
     b.is_finite().then_some(b)

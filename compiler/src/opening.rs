@@ -1009,7 +1009,8 @@ mod tests {
                     let mut x: [f64; 9] = core::array::from_fn(|c| r0[c] + e0[c]);
                     let mut worst = 0.0f64;
                     for (k, &(t0, t1, (jc, w))) in firsts.iter().enumerate() {
-                        for frac in [0.0, 1.0 / 3.0, 2.0 / 3.0].iter().filter(|_| k % 4 == 0) {
+                        let fracs: &[f64] = if k % 4 == 0 { &[0.0, 1.0 / 3.0, 2.0 / 3.0] } else { &[] };
+                        for frac in fracs {
                             let s = t0 + frac * (t1 - t0);
                             let xs = if s > t0 { fly(x, t0, s) } else { x };
                             let eps = 1e-5;
