@@ -83,7 +83,7 @@ use crate::reach::{self, FlightProblem};
 use crate::scalar::Dual;
 use crate::tm::affine::{self, AGen, AffM};
 use crate::tm::lohner::{ERR, M9, MAX_STEP_NORM, MR, TINY};
-use crate::tm::poly::{TmN, NC1};
+use crate::tm::poly::{TmN, NF1};
 use crate::tm::{self, FlowRecord};
 
 type V9 = nalgebra::SVector<f64, 9>;
@@ -433,7 +433,9 @@ impl HoverStep {
 }
 
 /// The Taylor models of [`FlowRecord::x`] (order 1).
-type Tm1 = TmN<NC1>;
+/// `delta`'s forcing holds over a whole step: its models are folded in
+/// `τ` and stored without it (`TmN::folded`).
+type Tm1 = TmN<NF1, 1>;
 
 /// `𝔅(ξ) ∋ D_p G(e, 0)` for every `e` of `rec`'s `x ± zstep` (columns
 /// 0..6), on its order-1 models.
@@ -444,7 +446,7 @@ fn forcing_of(p: &Params, rec: &FlowRecord) -> Option<AffM> {
     let rest = [Dual::konst(zero); 3];
     let rd = model::feed_forward(p, rest, rest, acc, jerk);
     let ed: [Dual<Tm1>; 9] =
-        core::array::from_fn(|i| Dual::konst(rec.x[i].tau_folded().add_iv(Iv::sym(rec.zstep[i]))));
+        core::array::from_fn(|i| Dual::konst(rec.x[i].folded::<NF1>(1).add_iv(Iv::sym(rec.zstep[i]))));
     let g = model::deviation_field(p, &rd, &ed);
     let cols: [[Tm1; 9]; 9] =
         core::array::from_fn(|i| core::array::from_fn(|j| if j < 6 { g[i].d[j] } else { zero }));

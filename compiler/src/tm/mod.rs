@@ -265,8 +265,13 @@ impl<const N: usize> TmN<N> {
 /// Validated Taylor-model flow over one step from the polynomials `p0`
 /// (in `ξ`): returns `x` with the solution in `x` for all `(ξ, τ)`.
 pub fn tm_step(p: &Params, rf: &RefPoint<Tm>, p0: &[Tm; 9], h: f64) -> Option<[Tm; 9]> {
-    tm_step_guided(p, rf, p0, h, None, None, None)
+    tm_step_guided(p, rf, p0, h, None, None, None).map(|x| *x)
 }
+
+/// A set's nine models, on the heap: 63 KB at order 3, which every move
+/// of the step's flow (validation, step, the next step's guess) would
+/// otherwise copy.
+type Models<const N: usize> = Box<[TmN<N>; 9]>;
 
 /// [`tm_step`], with `hj ≥ h |∂F/∂e|` entrywise (an estimate suffices:
 /// it only picks the first remainder tried) to aim the first candidate
@@ -281,7 +286,7 @@ pub fn tm_step_guided<const N: usize>(
     hj: Option<&lohner::M9>,
     hint: Option<&[Iv; 9]>,
     prev: Option<&[TmN<N>; 9]>,
-) -> Option<[TmN<N>; 9]> {
+) -> Option<Models<N>> {
     // Each application fixes one more power of τ (x₀ = P_k is right to
     // τ⁰), so after KT the kept polynomial is the fixed point up to
     // rounding; more iterations only cost (measured: identical tubes).
@@ -350,12 +355,12 @@ fn validate<const N: usize>(
     x: &[TmN<N>; 9],
     h: f64,
     w: &mut [Iv; 9],
-) -> Option<[TmN<N>; 9]> {
+) -> Option<Models<N>> {
     let winf: [Iv; 9] = core::array::from_fn(|i| {
         let m = w[i].mag();
         w[i] + Iv::sym(0.25 * m + 1e-13)
     });
-    let mut xw = *x;
+    let mut xw: Models<N> = Box::new(*x);
     for i in 0..9 {
         xw[i].r = winf[i];
     }
@@ -367,11 +372,10 @@ fn validate<const N: usize>(
     {
         // The solution is a fixed point of Φ, so it lies in
         // Φ(x + winf) ⊆ x + d.
-        let mut out = *x;
         for i in 0..9 {
-            out[i].r = d[i];
+            xw[i].r = d[i];
         }
-        return Some(out);
+        return Some(xw);
     }
     *w = core::array::from_fn(|i| d[i].hull(winf[i]));
     None
@@ -397,17 +401,12 @@ fn tm_jacobian<const N: usize, const S: usize>(
     // so its inputs are folded in τ first (`TmN::tau_folded`): products
     // without a τ-convolution, and the same widest half-widths on the 16
     // flights of a 4×4 build at MODEL.md's guard.
-    let rd = rf_tm.map(|t| Dual::konst(t.narrow::<N>(order).tau_folded()));
-    let xd: [Dual<poly::TmN<N>>; 9] = core::array::from_fn(|i| {
-        Dual::var(
-            x[i].narrow::<N>(order)
-                .tau_folded()
-                .add_iv(Iv::sym(zstep[i])),
-            i,
-        )
+    let rd = rf_tm.map(|t| Dual::konst(t.folded::<N>(order)));
+    let xd: [Dual<poly::TmN<N, 1>>; 9] = core::array::from_fn(|i| {
+        Dual::var(x[i].folded::<N>(order).add_iv(Iv::sym(zstep[i])), i)
     });
     let out = model::deviation_field(p, &rd, &xd);
-    let jt: [[poly::TmN<N>; 9]; 9] = core::array::from_fn(|i| out[i].d);
+    let jt: [[poly::TmN<N, 1>; 9]; 9] = core::array::from_fn(|i| out[i].d);
     if cfg.affine_errors {
         let mut a = AffM::from_tms(&jt).ok_or(StepFail::Retry)?;
         // Entrywise, keep whichever enclosure wraps less: the affine one
@@ -449,7 +448,7 @@ struct StepOut<const N: usize> {
     poly: [TmN<N>; 9],
     gens: Vec<AGen>,
     /// The flow's validated model over the step.
-    flow: [TmN<N>; 9],
+    flow: Models<N>,
     /// Every solution from the set lies in `flow ± zstep` over the step.
     zstep: [f64; 9],
     /// The flow Jacobian's enclosure over the step (`affine::flow`) and
@@ -536,9 +535,9 @@ fn try_step<const N: usize>(
         // Jacobian along every such solution, pointwise in ξ.
         // (In the smallest storage that holds the Jacobian's order.)
         match cfg.jacobian_order {
-            3.. => tm_jacobian::<{ poly::NC }, N>(p, cfg, &rf_tm, &x, &zstep, &jac_iv, &jac0)?,
-            2 => tm_jacobian::<{ poly::NC2 }, N>(p, cfg, &rf_tm, &x, &zstep, &jac_iv, &jac0)?,
-            _ => tm_jacobian::<{ poly::NC1 }, N>(p, cfg, &rf_tm, &x, &zstep, &jac_iv, &jac0)?,
+            3.. => tm_jacobian::<{ poly::NF3 }, N>(p, cfg, &rf_tm, &x, &zstep, &jac_iv, &jac0)?,
+            2 => tm_jacobian::<{ poly::NF2 }, N>(p, cfg, &rf_tm, &x, &zstep, &jac_iv, &jac0)?,
+            _ => tm_jacobian::<{ poly::NF1 }, N>(p, cfg, &rf_tm, &x, &zstep, &jac_iv, &jac0)?,
         }
     } else {
         aff_of_mr(&jac0)
@@ -839,7 +838,7 @@ struct TmEngine<'a, 'o, const N: usize> {
     /// The last step's length and flow: its remainder is the first
     /// candidate for the next step of the same length, and the flow
     /// continued its first guess (`tm_step_guided`).
-    last: Option<(f64, [TmN<N>; 9])>,
+    last: Option<(f64, Models<N>)>,
     /// Where to keep the steps' flows, if anywhere.
     rec: Option<Vec<FlowRecord>>,
 }
@@ -860,7 +859,7 @@ impl<const N: usize> reach::Integrator for TmEngine<'_, '_, N> {
         // in the last bits, and exact equality left 43% of `(1, 1)`'s
         // steps without it (the guess needs no rigour: the validation has
         // it all).
-        let prev = last.map(|l| &l.1);
+        let prev = last.map(|l| &*l.1);
         let out = try_step(
             self.prob,
             cfg,

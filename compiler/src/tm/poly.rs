@@ -261,7 +261,7 @@ fn abs_sum(xs: &[f64]) -> f64 {
 /// Since monomials are in graded order, the live coefficients of an order-`d`
 /// model are a prefix of `c`, and loops stop there.
 #[derive(Clone, Copy, Debug)]
-pub struct TmN<const N: usize> {
+pub struct TmN<const N: usize, const T: usize = { KT + 1 }> {
     pub c: [f64; N],
     pub r: Iv,
     pub d: u8,
@@ -281,10 +281,15 @@ pub const NC1: usize = binom(NX + 1, 1) * (KT + 1);
 /// whose `Dual` values are ten models each, so that size is most of their
 /// cost.
 pub type Tm2 = TmN<NC2>;
+/// Coefficients of a model of order ≤ 1, 2 or 3 stored without `τ`
+/// ([`TmN::folded`]).
+pub const NF1: usize = binom(NX + 1, 1);
+pub const NF2: usize = binom(NX + 2, 2);
+pub const NF3: usize = NM;
 
 #[inline]
-const fn at(m: usize, k: usize) -> usize {
-    m * (KT + 1) + k
+const fn at<const T: usize>(m: usize, k: usize) -> usize {
+    m * T + k
 }
 
 /// Number of monomials of degree ≤ d: in graded order they are a prefix.
@@ -293,16 +298,16 @@ const fn nm(d: u8) -> usize {
     binom(NX + d as usize, d as usize)
 }
 
-impl<const N: usize> TmN<N> {
+impl<const N: usize, const T: usize> TmN<N, T> {
     /// Monomials stored: a prefix of the graded order.
-    const NMON: usize = N / (KT + 1);
+    const NMON: usize = N / T;
     /// Highest order the storage holds.
     const DMAX: u8 = {
         let mut d = 0u8;
-        while (d as usize) < DEG && nm(d + 1) * (KT + 1) <= N {
+        while (d as usize) < DEG && nm(d + 1) * T <= N {
             d += 1;
         }
-        assert!(nm(d) * (KT + 1) == N, "storage is not a whole order");
+        assert!(nm(d) * T == N, "storage is not a whole order");
         d
     };
 
@@ -321,16 +326,16 @@ impl<const N: usize> TmN<N> {
 
     /// The same functions in storage of `M` coefficients, at order
     /// `min(d, self.d, max order of M)` (higher terms into the remainder).
-    pub fn narrow<const M: usize>(&self, d: usize) -> TmN<M> {
+    pub fn narrow<const M: usize>(&self, d: usize) -> TmN<M, T> {
         // (As `truncated` then copied, without the intermediate copy; the
         // higher terms' range only if there are any, as `truncated`.)
-        let d = d.min(TmN::<M>::DMAX as usize).min(self.d as usize);
-        let mut out = TmN::<M>::zero();
-        let n = nm(d as u8) * (KT + 1);
+        let d = d.min(TmN::<M, T>::DMAX as usize).min(self.d as usize);
+        let mut out = TmN::<M, T>::zero();
+        let n = nm(d as u8) * T;
         out.c[..n].copy_from_slice(&self.c[..n]);
         out.r = self.r;
         out.d = d as u8;
-        if self.c[n..nm(self.d) * (KT + 1)].iter().any(|&x| x != 0.0) {
+        if self.c[n..nm(self.d) * T].iter().any(|&x| x != 0.0) {
             out.r = out.r + self.above_order(d);
         }
         out
@@ -343,7 +348,7 @@ impl<const N: usize> TmN<N> {
         let d = d.min(self.d as usize);
         let mut out = *self;
         out.d = d as u8;
-        let (a, b) = (nm(d as u8) * (KT + 1), nm(self.d) * (KT + 1));
+        let (a, b) = (nm(d as u8) * T, nm(self.d) * T);
         if self.c[a..b].iter().any(|&x| x != 0.0) {
             out.r = out.r + self.above_order(d);
             out.c[a..b].fill(0.0);
@@ -359,19 +364,20 @@ impl<const N: usize> TmN<N> {
     /// products then have no `τ`-convolution.
     pub fn tau_folded(&self) -> Self {
         const _: () = assert!(KT == 3);
+        const { assert!(T == KT + 1, "a model in τ") };
         let mut out = *self;
         // (The scalings by 2^{-k} are exact; TINY covers underflow.)
         let mut dev = 0.0f64;
         let mut terms = 0.0f64;
         for m in 0..nm(self.d) {
-            let c: [f64; 4] = core::array::from_fn(|k| self.c[at(m, k)]);
+            let c: [f64; 4] = core::array::from_fn(|k| self.c[at::<T>(m, k)]);
             if c[1] == 0.0 && c[2] == 0.0 && c[3] == 0.0 {
                 continue;
             }
-            out.c[at(m, 0)] = c[0] + 0.5 * c[1] + 0.25 * c[2] + 0.125 * c[3];
-            out.c[at(m, 1)] = 0.0;
-            out.c[at(m, 2)] = 0.0;
-            out.c[at(m, 3)] = 0.0;
+            out.c[at::<T>(m, 0)] = c[0] + 0.5 * c[1] + 0.25 * c[2] + 0.125 * c[3];
+            out.c[at::<T>(m, 1)] = 0.0;
+            out.c[at::<T>(m, 2)] = 0.0;
+            out.c[at::<T>(m, 3)] = 0.0;
             terms += c[0].abs() + 0.5 * c[1].abs() + 0.25 * c[2].abs() + 0.125 * c[3].abs();
             dev += 0.5 * c[1].abs() + 0.75 * c[2].abs() + 0.875 * c[3].abs();
         }
@@ -383,11 +389,44 @@ impl<const N: usize> TmN<N> {
         out
     }
 
+    /// `self.narrow::<_>(d).tau_folded()` stored without `τ` (the same
+    /// coefficients and remainder, bit for bit): a quarter of the storage,
+    /// so that the products, copies and scans of what holds over a whole
+    /// step (the error propagation's Jacobian, `delta`'s forcing) touch
+    /// only the coefficients there are.
+    pub fn folded<const M: usize>(&self, d: usize) -> TmN<M, 1> {
+        const { assert!(T == KT + 1, "a model in τ") };
+        let d = d.min(TmN::<M, 1>::DMAX as usize).min(self.d as usize);
+        let mut out = TmN::<M, 1>::zero();
+        out.d = d as u8;
+        // `narrow`'s remainder, then `tau_folded`'s on the rows kept.
+        let n = nm(d as u8) * T;
+        out.r = self.r;
+        if self.c[n..nm(self.d) * T].iter().any(|&x| x != 0.0) {
+            out.r = out.r + self.above_order(d);
+        }
+        let mut dev = 0.0f64;
+        let mut terms = 0.0f64;
+        for m in 0..nm(d as u8) {
+            let c = self.row(m);
+            if c[1] == 0.0 && c[2] == 0.0 && c[3] == 0.0 {
+                out.c[m] = c[0];
+                continue;
+            }
+            out.c[m] = c[0] + 0.5 * c[1] + 0.25 * c[2] + 0.125 * c[3];
+            terms += c[0].abs() + 0.5 * c[1].abs() + 0.25 * c[2].abs() + 0.125 * c[3].abs();
+            dev += 0.5 * c[1].abs() + 0.75 * c[2].abs() + 0.875 * c[3].abs();
+        }
+        let bound = up(up(dev * (1.0 + SUM)) + up(terms * (1.0 + SUM) * ERR)) + TINY;
+        out.r = out.r + Iv::sym(bound);
+        out
+    }
+
     /// The range of the terms of `ξ`-degree above `d` (0 if none): the
     /// [`Self::poly_range`] of those rows alone.
     pub fn above_order(&self, d: usize) -> Iv {
         let d = d.min(self.d as usize);
-        if self.c[nm(d as u8) * (KT + 1)..nm(self.d) * (KT + 1)]
+        if self.c[nm(d as u8) * T..nm(self.d) * T]
             .iter()
             .all(|&x| x == 0.0)
         {
@@ -412,20 +451,27 @@ impl<const N: usize> TmN<N> {
     /// `c0 + c1 ξ_i` exactly.
     pub fn xi(i: usize, c0: f64, c1: f64) -> Self {
         let mut t = Self::constant(c0);
-        t.c[at(1 + i, 0)] = c1;
+        t.c[at::<T>(1 + i, 0)] = c1;
         t
     }
     /// `c0 + c1 τ` exactly.
     pub fn tau(c0: f64, c1: f64) -> Self {
+        const { assert!(T == KT + 1, "a model in τ") };
         let mut t = Self::constant(c0);
-        t.c[at(0, 1)] = c1;
+        t.c[at::<T>(0, 1)] = c1;
         t
     }
+    /// The coefficients of `ξ^m` by power of `τ` (zero above the
+    /// storage's: a model stored without `τ` is constant in it).
+    #[inline]
+    fn row(&self, m: usize) -> [f64; KT + 1] {
+        core::array::from_fn(|k| if k < T { self.c[at::<T>(m, k)] } else { 0.0 })
+    }
     pub fn coef(&self, m: usize, k: usize) -> f64 {
-        self.c[at(m, k)]
+        self.c[at::<T>(m, k)]
     }
     pub fn set_coef(&mut self, m: usize, k: usize, v: f64) {
-        self.c[at(m, k)] = v;
+        self.c[at::<T>(m, k)] = v;
     }
 
     /// The polynomial part at a point (f64, not rigorous: for tests and
@@ -435,8 +481,8 @@ impl<const N: usize> TmN<N> {
         let mut s = 0.0;
         for m in 0..Self::NMON {
             let mut ct = 0.0;
-            for k in (0..=KT).rev() {
-                ct = ct * tau + self.c[at(m, k)];
+            for k in (0..T).rev() {
+                ct = ct * tau + self.c[at::<T>(m, k)];
             }
             let mono: f64 = (0..NX).map(|i| xi[i].powi(tb.exps[m][i] as i32)).product();
             s += ct * mono;
@@ -482,7 +528,7 @@ impl<const N: usize> TmN<N> {
         let mut nz = [false; NM];
         let (mut lo, mut hi, mut mag) = (0.0f64, 0.0f64, 0.0f64);
         for m in rows {
-            let cs: [f64; KT + 1] = core::array::from_fn(|k| self.c[at(m, k)]);
+            let cs: [f64; KT + 1] = self.row(m);
             let ab = cs.map(f64::abs);
             let row = ab[0] + ab[1] + ab[2] + ab[3];
             if row == 0.0 {
@@ -541,16 +587,17 @@ impl<const N: usize> TmN<N> {
 
     /// Value at `τ = 1` (a model in `ξ` only, stored with `k = 0`).
     pub fn at_tau_one(&self) -> Self {
+        const { assert!(T == KT + 1, "a model in τ") };
         let mut out = Self::zero();
         let mut err = 0.0f64;
         for m in 0..Self::NMON {
             let mut s = 0.0;
             let mut a = 0.0;
             for k in 0..=KT {
-                s += self.c[at(m, k)];
-                a += self.c[at(m, k)].abs();
+                s += self.c[at::<T>(m, k)];
+                a += self.c[at::<T>(m, k)].abs();
             }
-            out.c[at(m, 0)] = s;
+            out.c[at::<T>(m, 0)] = s;
             err += a;
         }
         out.d = self.d;
@@ -564,32 +611,34 @@ impl<const N: usize> TmN<N> {
     /// rigorous: no remainder).
     pub fn continued(&self, start: &Self) -> Self {
         const _: () = assert!(KT == 3);
+        const { assert!(T == KT + 1, "a model in τ") };
         let mut out = *start;
         out.r = Iv::point(0.0);
         for m in 0..nm(self.d.min(start.d)) {
-            let c: [f64; 4] = core::array::from_fn(|k| self.c[at(m, k)]);
-            out.c[at(m, 1)] = c[1] + 2.0 * c[2] + 3.0 * c[3];
-            out.c[at(m, 2)] = c[2] + 3.0 * c[3];
-            out.c[at(m, 3)] = c[3];
+            let c: [f64; 4] = core::array::from_fn(|k| self.c[at::<T>(m, k)]);
+            out.c[at::<T>(m, 1)] = c[1] + 2.0 * c[2] + 3.0 * c[3];
+            out.c[at::<T>(m, 2)] = c[2] + 3.0 * c[3];
+            out.c[at::<T>(m, 3)] = c[3];
         }
         out
     }
 
     /// `∫_0^τ self(ξ, σ) dσ` over `τ ∈ [0, 1]`.
     pub fn integrate_tau(&self) -> Self {
+        const { assert!(T == KT + 1, "a model in τ") };
         let mut out = Self::zero();
         let mut drop = 0.0f64;
         let mut err = 0.0f64;
         for m in 0..Self::NMON {
             for k in 0..=KT {
-                let c = self.c[at(m, k)];
+                let c = self.c[at::<T>(m, k)];
                 if k == KT {
                     // ξ^m τ^{KT+1}/(KT+1): |.| ≤ |c|/(KT+1).
-                    drop += c.abs() / (KT + 1) as f64;
+                    drop += c.abs() / T as f64;
                 } else {
                     let v = c / (k + 1) as f64;
                     err += v.abs();
-                    out.c[at(m, k + 1)] = v;
+                    out.c[at::<T>(m, k + 1)] = v;
                 }
             }
         }
@@ -612,7 +661,7 @@ impl<const N: usize> TmN<N> {
     /// The live coefficients (order `d`: a prefix).
     #[inline]
     fn live(&self) -> &[f64] {
-        &self.c[..nm(self.d) * (KT + 1)]
+        &self.c[..nm(self.d) * T]
     }
 
     /// The coefficient operations of sums, differences and scalings, in
@@ -620,7 +669,7 @@ impl<const N: usize> TmN<N> {
     /// by [`TmN`] and [`Guess`] so that both compute the same polynomials.
     #[inline]
     fn scale_coefs(&mut self, s: f64) {
-        let n = nm(self.d) * (KT + 1);
+        let n = nm(self.d) * T;
         for x in self.c[..n].iter_mut() {
             *x *= s;
         }
@@ -628,7 +677,7 @@ impl<const N: usize> TmN<N> {
     #[inline]
     fn add_coefs(&mut self, o: &Self, sign: f64) {
         // (`x + (−1)·y` is `x − y` exactly: negation is exact.)
-        let n = nm(self.d) * (KT + 1);
+        let n = nm(self.d) * T;
         for (x, y) in self.c[..n].iter_mut().zip(&o.c[..n]) {
             *x += sign * y;
         }
@@ -646,8 +695,8 @@ impl<const N: usize> TmN<N> {
     /// the reference's models, computed in the storage of order 0 at the
     /// accuracy in `τ` of order 3).
     fn compose_order(&self) -> usize {
-        let n = nm(self.d) * (KT + 1);
-        if self.c[KT + 1..n].iter().all(|&x| x == 0.0) {
+        let n = nm(self.d) * T;
+        if self.c[T..n].iter().all(|&x| x == 0.0) {
             DEG
         } else {
             self.d as usize
@@ -731,20 +780,29 @@ impl<const N: usize> TmN<N> {
 // The operations take their right operand by reference (`Scalar`); by
 // value they are the same.
 macro_rules! by_value_rhs {
-    ($ty:ident: $($tr:ident $f:ident),*) => {$(
-        impl<const N: usize> $tr for $ty<N> {
+    ($tr:ident $f:ident) => {
+        impl<const N: usize, const T: usize> $tr for TmN<N, T> {
             type Output = Self;
             #[inline]
             fn $f(self, o: Self) -> Self {
                 $tr::$f(self, &o)
             }
         }
-    )*};
+        impl<const N: usize> $tr for Guess<N> {
+            type Output = Self;
+            #[inline]
+            fn $f(self, o: Self) -> Self {
+                $tr::$f(self, &o)
+            }
+        }
+    };
 }
-by_value_rhs!(TmN: Add add, Sub sub, Mul mul, Div div);
-by_value_rhs!(Guess: Add add, Sub sub, Mul mul, Div div);
+by_value_rhs!(Add add);
+by_value_rhs!(Sub sub);
+by_value_rhs!(Mul mul);
+by_value_rhs!(Div div);
 
-impl<const N: usize> Add<&TmN<N>> for TmN<N> {
+impl<const N: usize, const T: usize> Add<&TmN<N, T>> for TmN<N, T> {
     type Output = Self;
     #[inline]
     fn add(self, o: &Self) -> Self {
@@ -756,7 +814,7 @@ impl<const N: usize> Add<&TmN<N>> for TmN<N> {
     }
 }
 
-impl<const N: usize> TmN<N> {
+impl<const N: usize, const T: usize> TmN<N, T> {
     /// `self + sign · o` (`sign` = ±1), of equal orders.
     #[inline]
     fn sum(mut self, o: &Self, sign: f64) -> Self {
@@ -769,7 +827,7 @@ impl<const N: usize> TmN<N> {
     }
 }
 
-impl<const N: usize> Sub<&TmN<N>> for TmN<N> {
+impl<const N: usize, const T: usize> Sub<&TmN<N, T>> for TmN<N, T> {
     type Output = Self;
     #[inline]
     fn sub(self, o: &Self) -> Self {
@@ -781,12 +839,12 @@ impl<const N: usize> Sub<&TmN<N>> for TmN<N> {
     }
 }
 
-impl<const N: usize> Neg for TmN<N> {
+impl<const N: usize, const T: usize> Neg for TmN<N, T> {
     type Output = Self;
     #[inline]
     fn neg(self) -> Self {
         let mut out = self;
-        for x in out.c[..nm(self.d) * (KT + 1)].iter_mut() {
+        for x in out.c[..nm(self.d) * T].iter_mut() {
             *x = -*x;
         }
         out.r = -self.r;
@@ -804,7 +862,7 @@ fn zero_r(r: Iv) -> bool {
     r.lo == 0.0 && r.hi == 0.0
 }
 
-impl<const N: usize> Mul<&TmN<N>> for TmN<N> {
+impl<const N: usize, const T: usize> Mul<&TmN<N, T>> for TmN<N, T> {
     type Output = Self;
     fn mul(self, o: &Self) -> Self {
         if self.d != o.d {
@@ -818,7 +876,7 @@ impl<const N: usize> Mul<&TmN<N>> for TmN<N> {
     }
 }
 
-impl<const N: usize> TmN<N> {
+impl<const N: usize, const T: usize> TmN<N, T> {
     /// The product of two models of the same order, given their scans
     /// (each with its range if the other's remainder is not zero).
     fn mul_scanned(&self, sa: &Scan, o: &Self, sb: &Scan) -> Self {
@@ -866,7 +924,7 @@ impl<const N: usize> TmN<N> {
     }
 }
 
-impl<const N: usize> TmN<N> {
+impl<const N: usize, const T: usize> TmN<N, T> {
     /// The polynomial part of the product of two models of the same order
     /// (remainder zero), given which rows of each are not all zero and
     /// whether each has a power of `τ`.
@@ -892,7 +950,7 @@ impl<const N: usize> TmN<N> {
             if !nza[a] {
                 continue;
             }
-            let ra: [f64; 4] = core::array::from_fn(|k| self.c[at(a, k)]);
+            let ra: [f64; 4] = self.row(a);
             for &(b, g) in &tb.partners[a] {
                 let (b, g) = (b as usize, g as usize);
                 if tb.deg[g] as usize > dm {
@@ -901,9 +959,9 @@ impl<const N: usize> TmN<N> {
                 if !nzb[b] {
                     continue;
                 }
-                let rb: [f64; 4] = core::array::from_fn(|k| o.c[at(b, k)]);
-                let dst = &mut out.c[at(g, 0)..at(g, 0) + 4];
-                match (a_tau, b_tau) {
+                let rb: [f64; 4] = o.row(b);
+                let dst = &mut out.c[at::<T>(g, 0)..at::<T>(g, 0) + T];
+                match (T > 1 && a_tau, T > 1 && b_tau) {
                     (false, false) => dst[0] += ra[0] * rb[0],
                     (false, true) => {
                         for l in 0..4 {
@@ -933,7 +991,7 @@ impl<const N: usize> TmN<N> {
         let mut nz = [false; NM];
         let mut tau = false;
         for m in 0..nm(self.d) {
-            let cs: [f64; KT + 1] = core::array::from_fn(|k| self.c[at(m, k)]);
+            let cs: [f64; KT + 1] = self.row(m);
             let row = cs[0].abs() + cs[1].abs() + cs[2].abs() + cs[3].abs();
             nz[m] = row != 0.0;
             tau |= cs[1] != 0.0 || cs[2] != 0.0 || cs[3] != 0.0;
@@ -942,7 +1000,7 @@ impl<const N: usize> TmN<N> {
     }
 }
 
-impl<const N: usize> Div<&TmN<N>> for TmN<N> {
+impl<const N: usize, const T: usize> Div<&TmN<N, T>> for TmN<N, T> {
     type Output = Self;
     fn div(self, o: &Self) -> Self {
         // A constant divisor: divide the coefficients (cheaper and tighter).
@@ -963,7 +1021,7 @@ impl<const N: usize> Div<&TmN<N>> for TmN<N> {
     }
 }
 
-impl<const N: usize> Scalar for TmN<N> {
+impl<const N: usize, const T: usize> Scalar for TmN<N, T> {
     /// `a / b` is `a * b.recip()` for a non-constant `b`.
     const DIV_BY_RECIP: bool = true;
     /// `xs[j] * m` for every `j` in `mask`, with `m` scanned once.
@@ -1204,6 +1262,48 @@ impl<const N: usize> Scalar for Guess<N> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A model stored without `τ` (`folded`) is the folded model in
+    /// `τ`'s storage, bit for bit, and so are their products, quotients
+    /// and compositions: the Jacobian computed in the smaller storage is
+    /// the one computed in the larger.
+    #[test]
+    fn models_stored_without_tau_compute_alike() {
+        let a = (TmN::<NC>::xi(0, 0.1, 0.5) * TmN::tau(1.0, 0.3) + TmN::xi(3, -0.2, 0.25))
+            .sin()
+            .add_iv(Iv::sym(1e-9));
+        let b = (TmN::<NC>::xi(3, 0.4, 0.125) * a + TmN::tau(0.7, -0.2)).cos() * a;
+        // Cubic terms and powers of τ to fold.
+        assert!(b.above_order(2).mag() > 0.0 && (0..NM).any(|m| b.coef(m, 2) != 0.0));
+        for d in 1..=3 {
+            let fold = |t: &Tm| (t.folded::<NF3>(d), t.truncated(d).tau_folded());
+            let (fa, ta) = fold(&a);
+            let (fb, tb) = fold(&b);
+            let same = |f: &TmN<NF3, 1>, t: &Tm| {
+                assert_eq!(f.d, t.d);
+                for m in 0..NM {
+                    assert_eq!(f.coef(m, 0).to_bits(), t.coef(m, 0).to_bits(), "order {d}, row {m}");
+                    for k in 1..=KT {
+                        assert_eq!(t.coef(m, k), 0.0);
+                    }
+                }
+                assert_eq!((f.r.lo.to_bits(), f.r.hi.to_bits()), (t.r.lo.to_bits(), t.r.hi.to_bits()));
+            };
+            same(&fa, &ta);
+            same(&fb, &tb);
+            assert!(fa.r.hi > 1e-9 && fa.coef(1, 0) != 0.0);
+            same(&(fa * fb), &(ta * tb));
+            same(&(fa / fb.add_iv(Iv::point(3.0))), &(ta / tb.add_iv(Iv::point(3.0))));
+            same(&(fa - fb).sin(), &(ta - tb).sin());
+            same(&(fb.scale(0.3) + fa).sqrt_of_shifted(), &(tb.scale(0.3) + ta).sqrt_of_shifted());
+        }
+    }
+
+    impl<const N: usize, const T: usize> TmN<N, T> {
+        fn sqrt_of_shifted(self) -> Self {
+            (self + Self::constant(4.0)).sqrt()
+        }
+    }
 
     #[test]
     fn monomial_tables_are_consistent() {
