@@ -445,8 +445,9 @@ fn forcing_of(p: &Params, rec: &FlowRecord) -> Option<AffM> {
     let jerk: [Dual<Tm1>; 3] = core::array::from_fn(|j| Dual::var(zero, 3 + j));
     let rest = [Dual::konst(zero); 3];
     let rd = model::feed_forward(p, rest, rest, acc, jerk);
-    let ed: [Dual<Tm1>; 9] =
-        core::array::from_fn(|i| Dual::konst(rec.x[i].folded::<NF1>(1).add_iv(Iv::sym(rec.zstep[i]))));
+    let ed: [Dual<Tm1>; 9] = core::array::from_fn(|i| {
+        Dual::konst(rec.x[i].folded::<NF1>(1).add_iv(Iv::sym(rec.zstep[i])))
+    });
     let g = model::deviation_field(p, &rd, &ed);
     let cols: [[Tm1; 9]; 9] =
         core::array::from_fn(|i| core::array::from_fn(|j| if j < 6 { g[i].d[j] } else { zero }));

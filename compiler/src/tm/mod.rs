@@ -291,17 +291,21 @@ pub fn tm_step_guided<const N: usize>(
     // τ⁰), so after KT the kept polynomial is the fixed point up to
     // rounding; more iterations only cost (measured: identical tubes).
     // From the last step's flow continued (`prev`, a step as long) its
-    // higher powers are nearly right already, and KT − 1 applications
-    // leave an error in the τ³ coefficient of second order in `h |∂F/∂e|`
-    // times the continuation's, which the validation sweeps into the
-    // remainder (measured on the 16 flights of a 4×4 build at MODEL.md's
-    // guard: the same widest half-widths, 4% less time; one application:
-    // 4% less again, 0.1% wider). Soundness rests on the validation alone.
+    // higher powers are nearly right already, and one application leaves
+    // errors in the τ² and τ³ coefficients of order `h |∂F/∂e|` times the
+    // continuation's, which the validation sweeps into the remainder.
+    // Measured on the 16 flights of a 4×4 build at MODEL.md's guard
+    // (`tm_split … all`, one thread, alternating): 6.8–7.0 s against 9.5
+    // s with KT − 1 = 2 applications, the widest half-widths 0.001 m
+    // (0.1%) wider; with none, every flight diverges. (Two were 4% faster
+    // than three once; since the Jacobian is computed without τ
+    // (`tm_jacobian`) the guesses are a larger part of a step.)
+    // Soundness rests on the validation alone.
     // (On the polynomial parts alone: these remainders are discarded.)
     let (mut x, iters) = match prev {
         Some(q) if q.iter().zip(p0).all(|(a, b)| a.d == b.d) => (
             core::array::from_fn(|i| q[i].continued(&p0[i])),
-            poly::KT - 1,
+            poly::KT - 2,
         ),
         _ => (*p0, poly::KT),
     };
@@ -383,7 +387,7 @@ fn validate<const N: usize>(
 
 /// The flow Jacobian's bound for the error propagation: `D_e F` along
 /// every solution from the step's Taylor model `x` grown by the error box
-/// `zstep` (forward-mode AD over Taylor models in storage of `N`
+/// `zstep` (forward-mode AD over Taylor models in storage of `N`, without τ,
 /// coefficients, at `cfg.jacobian_order`), kept affine in `ξ` or as ranges
 /// (`cfg.affine_errors`), and entrywise never looser than the interval
 /// Jacobian `jac_iv` over the a-priori box (`jac0` its midpoint–radius form).
@@ -398,13 +402,14 @@ fn tm_jacobian<const N: usize, const S: usize>(
 ) -> Result<AffM, StepFail> {
     let order = cfg.jacobian_order;
     // Only the Jacobian's part constant in τ is kept (`AffM::from_tms`),
-    // so its inputs are folded in τ first (`TmN::tau_folded`): products
+    // so its inputs are folded in τ first and stored without it
+    // (`TmN::folded`; a quarter of the storage: about 7.7e6 → 2.4e6 instructions
+    // per step of the hover's opening, callgrind): products
     // without a τ-convolution, and the same widest half-widths on the 16
     // flights of a 4×4 build at MODEL.md's guard.
     let rd = rf_tm.map(|t| Dual::konst(t.folded::<N>(order)));
-    let xd: [Dual<poly::TmN<N, 1>>; 9] = core::array::from_fn(|i| {
-        Dual::var(x[i].folded::<N>(order).add_iv(Iv::sym(zstep[i])), i)
-    });
+    let xd: [Dual<poly::TmN<N, 1>>; 9] =
+        core::array::from_fn(|i| Dual::var(x[i].folded::<N>(order).add_iv(Iv::sym(zstep[i])), i));
     let out = model::deviation_field(p, &rd, &xd);
     let jt: [[poly::TmN<N, 1>; 9]; 9] = core::array::from_fn(|i| out[i].d);
     if cfg.affine_errors {

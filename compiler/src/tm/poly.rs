@@ -1282,20 +1282,33 @@ mod tests {
             let same = |f: &TmN<NF3, 1>, t: &Tm| {
                 assert_eq!(f.d, t.d);
                 for m in 0..NM {
-                    assert_eq!(f.coef(m, 0).to_bits(), t.coef(m, 0).to_bits(), "order {d}, row {m}");
+                    assert_eq!(
+                        f.coef(m, 0).to_bits(),
+                        t.coef(m, 0).to_bits(),
+                        "order {d}, row {m}"
+                    );
                     for k in 1..=KT {
                         assert_eq!(t.coef(m, k), 0.0);
                     }
                 }
-                assert_eq!((f.r.lo.to_bits(), f.r.hi.to_bits()), (t.r.lo.to_bits(), t.r.hi.to_bits()));
+                assert_eq!(
+                    (f.r.lo.to_bits(), f.r.hi.to_bits()),
+                    (t.r.lo.to_bits(), t.r.hi.to_bits())
+                );
             };
             same(&fa, &ta);
             same(&fb, &tb);
             assert!(fa.r.hi > 1e-9 && fa.coef(1, 0) != 0.0);
             same(&(fa * fb), &(ta * tb));
-            same(&(fa / fb.add_iv(Iv::point(3.0))), &(ta / tb.add_iv(Iv::point(3.0))));
+            same(
+                &(fa / fb.add_iv(Iv::point(3.0))),
+                &(ta / tb.add_iv(Iv::point(3.0))),
+            );
             same(&(fa - fb).sin(), &(ta - tb).sin());
-            same(&(fb.scale(0.3) + fa).sqrt_of_shifted(), &(tb.scale(0.3) + ta).sqrt_of_shifted());
+            same(
+                &(fb.scale(0.3) + fa).sqrt_of_shifted(),
+                &(tb.scale(0.3) + ta).sqrt_of_shifted(),
+            );
         }
     }
 
