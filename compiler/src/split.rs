@@ -202,8 +202,15 @@ pub struct SplitConfig {
 /// opening with zonotopes of 4–4.5% of the guard (their tubes 1.7–2.1%
 /// wider than from their own pieces, in a fifth of the time), the long
 /// ones with 0.6–1.5% (4–9% narrower than with the box bound before);
-/// `(0, 1)`, `(1, 0)`, `(1, 1)` reach 15–45% at the reframing and compute
-/// their own. Measured before that, with a box bound on the difference:
+/// `(0, 1)` and `(1, 0)` reach 73% at the reframing and compute their
+/// own. `whole` is 0.25 since session 14: `(1, 1)` takes the whole opening
+/// with 19.6% (`tm_split`, one thread: 1.56–1.61 s → 0.51–0.53 s, its
+/// widest half-width 1.205 → 1.311 m, +8.8%, the tightness ratio still
+/// far below 1.5; the other 15 flights bit-identical); at 0.15 it took
+/// the mark at 0.22 s with 1.25% and ran 64 pieces from there, and with a
+/// `part` of 0.04 the mark at 0.30 s (1.218 m). Taking the whole with
+/// 73%, `(1, 0)` cuts 528 pieces (1.898 m). Measured before that, with a
+/// box bound on the difference:
 ///
 /// Measured on the 16 flights of a 4×4 build at MODEL.md's guard
 /// (`tm_split`, two at a time): taking over at marks before 0.2 s saves
@@ -269,7 +276,7 @@ impl Default for SplitConfig {
             share_opening: Some(ShareOpening {
                 from: 0.2,
                 part: 0.015,
-                whole: 0.15,
+                whole: 0.25,
             }),
         }
     }

@@ -380,7 +380,8 @@ fn split_tubes_contain_sampled_flights() {
 
 /// Flights that take over the shared opening (`opening`, with their
 /// differences from the hover carried by `delta`) at MODEL.md's guard:
-/// (3, 3) and (1, 2) at its end (every piece, a quarter of them mirror
+/// (3, 3), (1, 2) and (1, 1) (the largest difference taken whole) at its
+/// end (every piece, a quarter of them mirror
 /// images of the hover's), (0, 2) at its end with the pieces of its own
 /// half of the box, (2, 1) at an earlier mark when the difference's
 /// zonotope may be at most 1% of the guard at the end (the rest of the
@@ -400,6 +401,8 @@ fn opened_tubes_contain_sampled_flights() {
         ([3, 3], share.whole, true, 1, 501),
         ([0, 2], share.whole, true, 2, 502),
         ([1, 2], share.whole, true, 1, 503),
+        // The largest difference taken whole (19.6% of the guard).
+        ([1, 1], share.whole, true, 1, 505),
         ([2, 1], 0.01, false, 1, 504),
     ] {
         let prob = flight_problem(&spec, d);
