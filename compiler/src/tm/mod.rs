@@ -387,8 +387,8 @@ fn validate<const N: usize>(
 
 /// The flow Jacobian's bound for the error propagation: `D_e F` along
 /// every solution from the step's Taylor model `x` grown by the error box
-/// `zstep` (forward-mode AD over Taylor models in storage of `N`, without τ,
-/// coefficients, at `cfg.jacobian_order`), kept affine in `ξ` or as ranges
+/// `zstep` (forward-mode AD over Taylor models in storage of `N`
+/// coefficients without `τ`, at `cfg.jacobian_order`), kept affine in `ξ` or as ranges
 /// (`cfg.affine_errors`), and entrywise never looser than the interval
 /// Jacobian `jac_iv` over the a-priori box (`jac0` its midpoint–radius form).
 fn tm_jacobian<const N: usize, const S: usize>(
@@ -403,8 +403,8 @@ fn tm_jacobian<const N: usize, const S: usize>(
     let order = cfg.jacobian_order;
     // Only the Jacobian's part constant in τ is kept (`AffM::from_tms`),
     // so its inputs are folded in τ first and stored without it
-    // (`TmN::folded`; a quarter of the storage: about 7.7e6 → 2.4e6 instructions
-    // per step of the hover's opening, callgrind): products
+    // (`TmN::folded`; a quarter of the storage: about 7.7e6 → 2.4e6
+    // instructions per step of the hover's opening, callgrind): products
     // without a τ-convolution, and the same widest half-widths on the 16
     // flights of a 4×4 build at MODEL.md's guard.
     let rd = rf_tm.map(|t| Dual::konst(t.folded::<N>(order)));
