@@ -432,9 +432,8 @@ impl HoverStep {
     }
 }
 
-/// The Taylor models of [`FlowRecord::x`] (order 1).
-/// `delta`'s forcing holds over a whole step: its models are folded in
-/// `τ` and stored without it (`TmN::folded`).
+/// The order-1 models of [`FlowRecord::x`] folded in `τ` and stored
+/// without it (`TmN::folded`): the forcing holds over a whole step.
 type Tm1 = TmN<NF1, 1>;
 
 /// `𝔅(ξ) ∋ D_p G(e, 0)` for every `e` of `rec`'s `x ± zstep` (columns

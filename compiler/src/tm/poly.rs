@@ -363,28 +363,11 @@ impl<const N: usize, const T: usize> TmN<N, T> {
     /// a whole step whatever `τ` (the error propagation's Jacobian), whose
     /// products then have no `τ`-convolution.
     pub fn tau_folded(&self) -> Self {
-        const _: () = assert!(KT == 3);
-        const { assert!(T == KT + 1, "a model in τ") };
         let mut out = *self;
-        // (The scalings by 2^{-k} are exact; TINY covers underflow.)
-        let mut dev = 0.0f64;
-        let mut terms = 0.0f64;
-        for m in 0..nm(self.d) {
-            let c: [f64; 4] = core::array::from_fn(|k| self.c[at::<T>(m, k)]);
-            if c[1] == 0.0 && c[2] == 0.0 && c[3] == 0.0 {
-                continue;
-            }
-            out.c[at::<T>(m, 0)] = c[0] + 0.5 * c[1] + 0.25 * c[2] + 0.125 * c[3];
-            out.c[at::<T>(m, 1)] = 0.0;
-            out.c[at::<T>(m, 2)] = 0.0;
-            out.c[at::<T>(m, 3)] = 0.0;
-            terms += c[0].abs() + 0.5 * c[1].abs() + 0.25 * c[2].abs() + 0.125 * c[3].abs();
-            dev += 0.5 * c[1].abs() + 0.75 * c[2].abs() + 0.875 * c[3].abs();
-        }
-        // Each new coefficient is a sum of four terms (relative error ≤
-        // γ_3 ≤ ERR of their magnitudes); `dev` and `terms` are sums of
-        // non-negative terms with one rounded product each (≤ SUM).
-        let bound = up(up(dev * (1.0 + SUM)) + up(terms * (1.0 + SUM) * ERR)) + TINY;
+        let bound = self.fold_rows(nm(self.d), |m, v| {
+            out.c[at::<T>(m, 0)] = v;
+            out.c[at::<T>(m, 1)..at::<T>(m, 0) + T].fill(0.0);
+        });
         out.r = self.r + Iv::sym(bound);
         out
     }
@@ -395,7 +378,6 @@ impl<const N: usize, const T: usize> TmN<N, T> {
     /// step (the error propagation's Jacobian, `delta`'s forcing) touch
     /// only the coefficients there are.
     pub fn folded<const M: usize>(&self, d: usize) -> TmN<M, 1> {
-        const { assert!(T == KT + 1, "a model in τ") };
         let d = d.min(TmN::<M, 1>::DMAX as usize).min(self.d as usize);
         let mut out = TmN::<M, 1>::zero();
         out.d = d as u8;
@@ -405,21 +387,37 @@ impl<const N: usize, const T: usize> TmN<N, T> {
         if self.c[n..nm(self.d) * T].iter().any(|&x| x != 0.0) {
             out.r = out.r + self.above_order(d);
         }
+        for m in 0..nm(d as u8) {
+            out.c[m] = self.c[at::<T>(m, 0)];
+        }
+        let bound = self.fold_rows(nm(d as u8), |m, v| out.c[m] = v);
+        out.r = out.r + Iv::sym(bound);
+        out
+    }
+
+    /// The folding of [`Self::tau_folded`] on the first `rows` rows: each
+    /// row with a power of `τ` gets its value at `τ = 1/2` (`put(m, v)`);
+    /// returns the bound on the deviations from those values and on their
+    /// rounding.
+    fn fold_rows(&self, rows: usize, mut put: impl FnMut(usize, f64)) -> f64 {
+        const _: () = assert!(KT == 3);
+        const { assert!(T == KT + 1, "a model in τ") };
+        // (The scalings by 2^{-k} are exact; TINY covers underflow.)
         let mut dev = 0.0f64;
         let mut terms = 0.0f64;
-        for m in 0..nm(d as u8) {
+        for m in 0..rows {
             let c = self.row(m);
             if c[1] == 0.0 && c[2] == 0.0 && c[3] == 0.0 {
-                out.c[m] = c[0];
                 continue;
             }
-            out.c[m] = c[0] + 0.5 * c[1] + 0.25 * c[2] + 0.125 * c[3];
+            put(m, c[0] + 0.5 * c[1] + 0.25 * c[2] + 0.125 * c[3]);
             terms += c[0].abs() + 0.5 * c[1].abs() + 0.25 * c[2].abs() + 0.125 * c[3].abs();
             dev += 0.5 * c[1].abs() + 0.75 * c[2].abs() + 0.875 * c[3].abs();
         }
-        let bound = up(up(dev * (1.0 + SUM)) + up(terms * (1.0 + SUM) * ERR)) + TINY;
-        out.r = out.r + Iv::sym(bound);
-        out
+        // Each new coefficient is a sum of four terms (relative error ≤
+        // γ_3 ≤ ERR of their magnitudes); `dev` and `terms` are sums of
+        // non-negative terms with one rounded product each (≤ SUM).
+        up(up(dev * (1.0 + SUM)) + up(terms * (1.0 + SUM) * ERR)) + TINY
     }
 
     /// The range of the terms of `ξ`-degree above `d` (0 if none): the
