@@ -305,7 +305,11 @@ fn deviation_field_encloses() {
 
 /// The validated step encloses f64 simulations from sampled initial
 /// states, whatever estimate of the field's Jacobian guides its first
-/// candidate remainder (none, zero, the engine's kind, far too large).
+/// candidate remainder (none, zero, the engine's kind, far too large); so
+/// does the next step as the engine takes it, its guess the flow
+/// continued (order-2 application, cubic rows from the continuation) and
+/// its first candidate the remainder that validated the step before, from
+/// a start that the hint fits and from one it is far too small for.
 #[test]
 fn tm_step_encloses_simulation() {
     type M9 = nalgebra::SMatrix<f64, 9, 9>;
@@ -320,9 +324,64 @@ fn tm_step_encloses_simulation() {
     for (g, hj) in guides.iter().enumerate() {
         let xg = shieldc::tm::tm_step_guided(&p, &rf, &x0, h, Some(hj), None, None)
             .expect("step validates");
-        step_encloses(&p, &leg, &guard, t0, h, &xg, 10 + g as u64);
+        step_encloses(&p, &leg, &guard, t0, h, &xg.flow, 10 + g as u64);
     }
     step_encloses(&p, &leg, &guard, t0, h, &x, 3);
+    // The next step from the first one's end (its polynomial part: the
+    // engine moves the remainder into its error zonotope).
+    let first = shieldc::tm::tm_step_guided(&p, &rf, &x0, h, Some(&guides[1]), None, None)
+        .expect("step validates");
+    let p1: [Tm; 9] = core::array::from_fn(|i| {
+        let mut q = first.flow[i].at_tau_one();
+        q.r = Iv::point(0.0);
+        q
+    });
+    let rf1 = shieldc::tm::reference_tm(&p, &leg, t0 + h, h);
+    let tiny = [Iv::sym(1e-15); 9];
+    for (k, hint) in [first.w, tiny].iter().enumerate() {
+        let next = shieldc::tm::tm_step_guided(
+            &p,
+            &rf1,
+            &p1,
+            h,
+            Some(&guides[1]),
+            Some(hint),
+            Some(&first.flow),
+        )
+        .expect("the next step validates");
+        steps_from(&p, &leg, t0 + h, h, &p1, &next.flow, 20 + k as u64);
+    }
+}
+
+/// [`step_encloses`] from the start `p1(ξ)` (a polynomial in `ξ`) at `t0`.
+fn steps_from(
+    p: &model::Params,
+    leg: &model::Leg,
+    t0: f64,
+    h: f64,
+    p1: &[Tm; 9],
+    x: &[Tm; 9],
+    seed: u64,
+) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    for _ in 0..300 {
+        let (xi, _) = point(&mut rng);
+        let xr0 = model::reference_state(&model::reference(p, leg, t0));
+        let mut s: [f64; 9] = core::array::from_fn(|i| xr0[i] + p1[i].eval(&xi, 0.0));
+        let n = 100;
+        let dt = h / n as f64;
+        for k in 0..=n {
+            let t = t0 + k as f64 * dt;
+            let xr = model::reference_state(&model::reference(p, leg, t));
+            let tau = k as f64 / n as f64;
+            for i in 0..9 {
+                check("next step", &x[i], &xi, tau, s[i] - xr[i]);
+            }
+            if k < n {
+                s = model::simulate(p, leg, s, t, t + dt, 1, |_, _| {});
+            }
+        }
+    }
 }
 
 fn step_encloses(

@@ -265,13 +265,22 @@ impl<const N: usize> TmN<N> {
 /// Validated Taylor-model flow over one step from the polynomials `p0`
 /// (in `ξ`): returns `x` with the solution in `x` for all `(ξ, τ)`.
 pub fn tm_step(p: &Params, rf: &RefPoint<Tm>, p0: &[Tm; 9], h: f64) -> Option<[Tm; 9]> {
-    tm_step_guided(p, rf, p0, h, None, None, None).map(|x| *x)
+    tm_step_guided(p, rf, p0, h, None, None, None).map(|v| *v.flow)
+}
+
+/// A step's validated flow, and the candidate remainder `w` that
+/// validated it (`Φ(x + w) ⊆ x + w` for the step's guess `x`): the first
+/// candidate of the next step of the same length. (The flow's own
+/// remainder is smaller: it is `Φ`'s, around `Φ`'s polynomial.)
+pub struct Validated<const N: usize> {
+    pub flow: Models<N>,
+    pub w: [Iv; 9],
 }
 
 /// A set's nine models, on the heap: 63 KB at order 3, which every move
 /// of the step's flow (validation, step, the next step's guess) would
 /// otherwise copy.
-type Models<const N: usize> = Box<[TmN<N>; 9]>;
+pub type Models<const N: usize> = Box<[TmN<N>; 9]>;
 
 /// [`tm_step`], with `hj ≥ h |∂F/∂e|` entrywise (an estimate suffices:
 /// it only picks the first remainder tried) to aim the first candidate
@@ -286,43 +295,78 @@ pub fn tm_step_guided<const N: usize>(
     hj: Option<&lohner::M9>,
     hint: Option<&[Iv; 9]>,
     prev: Option<&[TmN<N>; 9]>,
-) -> Option<Models<N>> {
+) -> Option<Validated<N>> {
     // Each application fixes one more power of τ (x₀ = P_k is right to
     // τ⁰), so after KT the kept polynomial is the fixed point up to
     // rounding; more iterations only cost (measured: identical tubes).
-    // From the last step's flow continued (`prev`, a step as long) its
-    // higher powers are nearly right already, and one application leaves
-    // errors in the τ² and τ³ coefficients of order `h |∂F/∂e|` times the
-    // continuation's, which the validation sweeps into the remainder.
-    // Measured on the 16 flights of a 4×4 build at MODEL.md's guard
-    // (`tm_split … all`, one thread, alternating): 6.8–7.0 s against 9.5
-    // s with KT − 1 = 2 applications, the widest half-widths 0.001 m
-    // (0.1%) wider; with none, every flight diverges. (Two were 4% faster
-    // than three once; since the Jacobian is computed without τ
-    // (`tm_jacobian`) the guesses are a larger part of a step.)
+    // From the last step's flow continued (`prev`, a step as long; since
+    // session 15 the validation's `Φ(x + w)`, one application past the
+    // guess) its higher powers are nearly right already, and one
+    // application leaves errors in the τ² and τ³ coefficients of order
+    // `h |∂F/∂e|` times the continuation's, which the validation sweeps
+    // into the remainder. That application is made on the rows of
+    // ξ-degree ≤ 2 alone, in order-2 storage: the product of monomials
+    // never lowers the degree, so those rows come out exactly as from the
+    // whole models, at a seventh of the products; the cubic rows stay the
+    // continuation's. Measured on `(1, 0)` at MODEL.md's guard (callgrind,
+    // with the validation's hint below): 32.3e9 → 28.9e9 instructions
+    // (−11%) against the whole application, the widest half-width 1.240
+    // → 1.238 m; with no application at all 27.3e9 but 1.253 m (with the
+    // guess as the flow, before session 15, every flight diverged).
     // Soundness rests on the validation alone.
     // (On the polynomial parts alone: these remainders are discarded.)
-    let (mut x, iters) = match prev {
-        Some(q) if q.iter().zip(p0).all(|(a, b)| a.d == b.d) => (
-            core::array::from_fn(|i| q[i].continued(&p0[i])),
-            poly::KT - 2,
-        ),
-        _ => (*p0, poly::KT),
+    let mut x: [TmN<N>; 9] = match prev {
+        Some(q) if q.iter().zip(p0).all(|(a, b)| a.d == b.d) => {
+            core::array::from_fn(|i| q[i].continued(&p0[i]))
+        }
+        _ => *p0,
     };
-    let rf_g = rf.map(|t| poly::Guess::of(&t));
-    for _ in 0..iters {
-        x = guess_picard(p, &rf_g, p0, &x, h);
+    if prev.is_some() && order_of(p0) > 2 {
+        type G2 = poly::Guess<{ poly::NC2 }>;
+        let rf_l = rf.map(|t| G2::low_of(&t, 2));
+        let p0l: [TmN<{ poly::NC2 }>; 9] = core::array::from_fn(|i| G2::low_of(&p0[i], 2).0);
+        let xl: [TmN<{ poly::NC2 }>; 9] = core::array::from_fn(|i| G2::low_of(&x[i], 2).0);
+        let xl = guess_picard(p, &rf_l, &p0l, &xl, h);
+        for i in 0..9 {
+            x[i].c[..poly::NC2].copy_from_slice(&xl[i].c);
+        }
+    } else {
+        let iters = if prev.is_some() { 1 } else { poly::KT };
+        let rf_g = rf.map(|t| poly::Guess::of(&t));
+        for _ in 0..iters {
+            x = guess_picard(p, &rf_g, p0, &x, h);
+        }
     }
-    // The remainder of the step before (of the same length) as the first
-    // candidate: it varies little from step to step, and validates at once
-    // where it is not too small (saves the candidate's application).
-    if let Some(w) = hint.filter(|w| w.iter().all(|v| v.is_finite())) {
-        if let Some(out) = validate(p, rf, p0, &x, h, &mut w.clone()) {
+    // The remainder that validated the step before (of the same length)
+    // as the first candidate: it varies little from step to step, and
+    // validates at once where it is not too small (saves the candidate's
+    // application); where it is, the failed validation gives the next.
+    let mut w = match hint.filter(|w| w.iter().all(|v| v.is_finite())) {
+        Some(w) => *w,
+        None => first_candidate(p, rf, p0, &x, h, hj)?,
+    };
+    for _ in 0..12 {
+        if !w.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        if let Some(out) = validate(p, rf, p0, &x, h, &mut w) {
             return Some(out);
         }
     }
-    // Candidate remainder from one more application.
-    let y = picard(p, rf, p0, &x, h);
+    None
+}
+
+/// A first candidate remainder for the guess `x`: from one more
+/// application, aimed at the fixed point with `hj` (see [`tm_step_guided`]).
+fn first_candidate<const N: usize>(
+    p: &Params,
+    rf: &RefPoint<TmN<N>>,
+    p0: &[TmN<N>; 9],
+    x: &[TmN<N>; 9],
+    h: f64,
+    hj: Option<&lohner::M9>,
+) -> Option<[Iv; 9]> {
+    let y = picard(p, rf, p0, x, h);
     let mut w: [Iv; 9] = core::array::from_fn(|i| (y[i] - x[i]).range());
     // Only a contracting guide has a fixed point to aim at (the engine's
     // has row sums < MAX_STEP_NORM).
@@ -337,21 +381,14 @@ pub fn tm_step_guided<const N: usize>(
             w = core::array::from_fn(|i| w[i] + Iv::sym(wf[i] - m0[i]));
         }
     }
-    for _ in 0..12 {
-        if !w.iter().all(|v| v.is_finite()) {
-            return None;
-        }
-        if let Some(out) = validate(p, rf, p0, &x, h, &mut w) {
-            return Some(out);
-        }
-    }
-    None
+    Some(w)
 }
 
 /// One validation of the (finite) candidate remainder `w`, grown by a
-/// quarter to `winf`, for the polynomial `x`: `x` with the remainder `d =
-/// range(Φ(x + winf) − x)` if `d ⊆ winf`; otherwise `None`, and `w` is the
-/// next candidate `hull(d, winf)`.
+/// tenth to `winf`, for the polynomial `x`: if `d = range(Φ(x + winf) −
+/// x) ⊆ winf`, the model `Φ(x + winf)` (with `d` as the next step's first
+/// candidate); otherwise `None`, and `w` is the next candidate `hull(d,
+/// winf)`.
 fn validate<const N: usize>(
     p: &Params,
     rf: &RefPoint<TmN<N>>,
@@ -359,12 +396,15 @@ fn validate<const N: usize>(
     x: &[TmN<N>; 9],
     h: f64,
     w: &mut [Iv; 9],
-) -> Option<Models<N>> {
+) -> Option<Validated<N>> {
     let winf: [Iv; 9] = core::array::from_fn(|i| {
         let m = w[i].mag();
-        w[i] + Iv::sym(0.25 * m + 1e-13)
+        // (A tenth since the flow is `Φ(x + winf)`, whose remainder grows
+        // with `winf`: on `(1, 0)` at MODEL.md's guard a quarter gave
+        // 1.242 m and 28.7e9 instructions, a tenth 1.238 m and 28.9e9.)
+        w[i] + Iv::sym(0.1 * m + 1e-13)
     });
-    let mut xw: Models<N> = Box::new(*x);
+    let mut xw = *x;
     for i in 0..9 {
         xw[i].r = winf[i];
     }
@@ -374,12 +414,15 @@ fn validate<const N: usize>(
         .zip(winf.iter())
         .all(|(a, b)| a.is_finite() && a.subset_of(*b))
     {
-        // The solution is a fixed point of Φ, so it lies in
-        // Φ(x + winf) ⊆ x + d.
-        for i in 0..9 {
-            xw[i].r = d[i];
-        }
-        return Some(xw);
+        // Φ maps the functions in x + winf into x + d ⊆ x + winf, so the
+        // solution, its fixed point, lies in x + winf (Schauder; unique by
+        // the field's Lipschitz bound), hence in Φ(x + winf) ⊆ y: a
+        // narrower model than x + d, around a polynomial one application
+        // closer to the fixed point (a better start for the next guess).
+        return Some(Validated {
+            flow: Box::new(y),
+            w: d,
+        });
     }
     *w = core::array::from_fn(|i| d[i].hull(winf[i]));
     None
@@ -454,6 +497,8 @@ struct StepOut<const N: usize> {
     gens: Vec<AGen>,
     /// The flow's validated model over the step.
     flow: Models<N>,
+    /// The remainder that validated it (`Validated::w`).
+    w: [Iv; 9],
     /// Every solution from the set lies in `flow ± zstep` over the step.
     zstep: [f64; 9],
     /// The flow Jacobian's enclosure over the step (`affine::flow`) and
@@ -523,7 +568,8 @@ fn try_step<const N: usize>(
     if !(norm < lohner::MAX_STEP_NORM) {
         return Err(StepFail::Retry);
     }
-    let x = tm_step_guided(p, &rf_tm, poly, h, Some(&n_abs), hint, prev).ok_or(StepFail::Retry)?;
+    let Validated { flow: x, w } =
+        tm_step_guided(p, &rf_tm, poly, h, Some(&n_abs), hint, prev).ok_or(StepFail::Retry)?;
     let c = (norm.exp() - 1.0) * (1.0 + 1e-12) + TINY;
     // |Y(s) - I| ≤ exp(s A) - I ≤ exp(h A) - I entrywise, A = |J| over the
     // a-priori box (comparison with the positive system: the Picard
@@ -597,6 +643,7 @@ fn try_step<const N: usize>(
         poly: new_poly,
         gens: new_gens,
         flow: x,
+        w,
         zstep,
         m,
         e,
@@ -840,10 +887,10 @@ struct TmEngine<'a, 'o, const N: usize> {
     cfg: &'a TmConfig,
     st: TmState<N>,
     obs: Observer<'o>,
-    /// The last step's length and flow: its remainder is the first
-    /// candidate for the next step of the same length, and the flow
-    /// continued its first guess (`tm_step_guided`).
-    last: Option<(f64, Models<N>)>,
+    /// The last step's length, flow and validating remainder: the
+    /// remainder is the first candidate for the next step of the same
+    /// length, and the flow continued its first guess (`tm_step_guided`).
+    last: Option<(f64, Models<N>, [Iv; 9])>,
     /// Where to keep the steps' flows, if anywhere.
     rec: Option<Vec<FlowRecord>>,
 }
@@ -856,8 +903,7 @@ impl<const N: usize> reach::Integrator for TmEngine<'_, '_, N> {
             .last
             .as_ref()
             .filter(|l| (l.0 - (t1 - t0)).abs() <= 1e-9 * l.0);
-        // (The remainders alone: mapping the array would copy its models.)
-        let hint = last.map(|l| core::array::from_fn(|i| l.1[i].r));
+        let hint = last.map(|l| l.2);
         // The last flow continued is the next step's first guess if the
         // steps are as long (`τ` shifts by one). Within rounding, not
         // exactly: the grid's step ends `k T / n` give lengths that differ
@@ -887,7 +933,7 @@ impl<const N: usize> reach::Integrator for TmEngine<'_, '_, N> {
                 dev: out.dev,
             });
         }
-        self.last = Some((t1 - t0, out.flow));
+        self.last = Some((t1 - t0, out.flow, out.w));
         st.poly = out.poly;
         st.gens = out.gens;
         affine::reduce(&mut st.gens, cfg.max_generators);

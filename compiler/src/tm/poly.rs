@@ -1115,6 +1115,17 @@ impl<const N: usize> Guess<N> {
         Guess(g)
     }
 
+    /// The polynomial part of `t` up to order `min(d, t's order, M's)`,
+    /// in storage of `M` coefficients: the terms above dropped.
+    pub fn low_of<const L: usize>(t: &TmN<L>, d: usize) -> Self {
+        let d = d.min(TmN::<N>::DMAX as usize).min(t.d as usize);
+        let mut g = TmN::<N>::zero();
+        let n = nm(d as u8) * (KT + 1);
+        g.c[..n].copy_from_slice(&t.c[..n]);
+        g.d = d as u8;
+        Guess(g)
+    }
+
     /// At order `min(d, order)`: the terms above dropped.
     fn truncated(&self, d: usize) -> Self {
         let d = d.min(self.0.d as usize);
