@@ -75,7 +75,7 @@ enum Cmd {
         /// Let the Taylor-model engine cut the initial box of a flight it
         /// cannot verify into up to this many pieces (1: never). Needed for
         /// guards above 60% of MODEL.md's, and slow: MODEL.md's own guard
-        /// takes 64 pieces per flight and more (about 4 seconds for the
+        /// takes 64 pieces per flight and more (about 3 seconds for the
         /// 4×4 table on 2 cores). Recorded in the table's provenance.
         #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=100_000))]
         max_pieces: u32,
