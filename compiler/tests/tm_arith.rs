@@ -353,37 +353,7 @@ fn tm_step_encloses_simulation() {
     }
 }
 
-/// [`step_encloses`] from the start `p1(ξ)` (a polynomial in `ξ`) at `t0`.
-fn steps_from(
-    p: &model::Params,
-    leg: &model::Leg,
-    t0: f64,
-    h: f64,
-    p1: &[Tm; 9],
-    x: &[Tm; 9],
-    seed: u64,
-) {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    for _ in 0..300 {
-        let (xi, _) = point(&mut rng);
-        let xr0 = model::reference_state(&model::reference(p, leg, t0));
-        let mut s: [f64; 9] = core::array::from_fn(|i| xr0[i] + p1[i].eval(&xi, 0.0));
-        let n = 100;
-        let dt = h / n as f64;
-        for k in 0..=n {
-            let t = t0 + k as f64 * dt;
-            let xr = model::reference_state(&model::reference(p, leg, t));
-            let tau = k as f64 / n as f64;
-            for i in 0..9 {
-                check("next step", &x[i], &xi, tau, s[i] - xr[i]);
-            }
-            if k < n {
-                s = model::simulate(p, leg, s, t, t + dt, 1, |_, _| {});
-            }
-        }
-    }
-}
-
+/// [`steps_from`] from the guard box's point `guard ⊙ ξ` at `t0`.
 fn step_encloses(
     p: &model::Params,
     leg: &model::Leg,
@@ -393,11 +363,43 @@ fn step_encloses(
     x: &[Tm; 9],
     seed: u64,
 ) {
+    let start = |xi: &[f64; 9]| core::array::from_fn(|i| guard[i] * xi[i]);
+    encloses_from("step", p, leg, t0, h, &start, x, seed);
+}
+
+/// [`encloses_from`] from the start `p1(ξ)` (a polynomial in `ξ`) at `t0`.
+fn steps_from(
+    p: &model::Params,
+    leg: &model::Leg,
+    t0: f64,
+    h: f64,
+    p1: &[Tm; 9],
+    x: &[Tm; 9],
+    seed: u64,
+) {
+    let start = |xi: &[f64; 9]| core::array::from_fn(|i| p1[i].eval(xi, 0.0));
+    encloses_from("next step", p, leg, t0, h, &start, x, seed);
+}
+
+/// The step `x` over `[t0, t0 + h]` holds RK4 flights from the deviations
+/// `start(ξ)` at `t0`, for 300 sampled `ξ`, at 101 instants each.
+#[allow(clippy::too_many_arguments)]
+fn encloses_from(
+    name: &str,
+    p: &model::Params,
+    leg: &model::Leg,
+    t0: f64,
+    h: f64,
+    start: &dyn Fn(&[f64; 9]) -> [f64; 9],
+    x: &[Tm; 9],
+    seed: u64,
+) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     for _ in 0..300 {
         let (xi, _) = point(&mut rng);
         let xr0 = model::reference_state(&model::reference(p, leg, t0));
-        let mut s: [f64; 9] = core::array::from_fn(|i| xr0[i] + guard[i] * xi[i]);
+        let e0 = start(&xi);
+        let mut s: [f64; 9] = core::array::from_fn(|i| xr0[i] + e0[i]);
         let n = 100;
         let dt = h / n as f64;
         for k in 0..=n {
@@ -405,7 +407,7 @@ fn step_encloses(
             let xr = model::reference_state(&model::reference(p, leg, t));
             let tau = k as f64 / n as f64;
             for i in 0..9 {
-                check("step", &x[i], &xi, tau, s[i] - xr[i]);
+                check(name, &x[i], &xi, tau, s[i] - xr[i]);
             }
             if k < n {
                 s = model::simulate(p, leg, s, t, t + dt, 1, |_, _| {});

@@ -315,11 +315,10 @@ pub fn tm_step_guided<const N: usize>(
     // guess as the flow, before session 15, every flight diverged).
     // Soundness rests on the validation alone.
     // (On the polynomial parts alone: these remainders are discarded.)
+    let prev = prev.filter(|q| q.iter().zip(p0).all(|(a, b)| a.d == b.d));
     let mut x: [TmN<N>; 9] = match prev {
-        Some(q) if q.iter().zip(p0).all(|(a, b)| a.d == b.d) => {
-            core::array::from_fn(|i| q[i].continued(&p0[i]))
-        }
-        _ => *p0,
+        Some(q) => core::array::from_fn(|i| q[i].continued(&p0[i])),
+        None => *p0,
     };
     if prev.is_some() && order_of(p0) > 2 {
         type G2 = poly::Guess<{ poly::NC2 }>;
