@@ -6,7 +6,7 @@
 //! STEP=h (Taylor-model step of the subdivision), INITIAL=n (initial pieces of the whole box),
 //! REFRAME=t|none (reframing time), HANDOFF=first,every|none (handoffs to `reach`),
 //! FRAME_MERGES=0|1 (merges in the linearised flow's frame), OPENING=from,part,whole|none (`split::ShareOpening`; default: SplitConfig's),
-//! JAC_ORDER=n (`TmConfig::jacobian_order`), MAX_GENS=n (`TmConfig::max_generators`), LOWER=from,cubic,jacobian_order|none (`SplitConfig::lower`), WIDEST=1 (prints the tube's x/y half-widths at a few times and its widest steps).
+//! JAC_ORDER=n (`TmConfig::jacobian_order`), TM_NORM=x (`TmConfig::max_step_norm`), LATE=from,stride,step_norm,dyson_terms|none (`SplitConfig::late`), MAX_GENS=n (`TmConfig::max_generators`), LOWER=from,cubic,jacobian_order|none (`SplitConfig::lower`), WIDEST=1 (prints the tube's x/y half-widths at a few times and its widest steps).
 //! Prints a digest of the tube's steps (bit-identical runs print the same).
 fn main() {
     let a: Vec<String> = std::env::args().collect();
@@ -64,6 +64,15 @@ fn main() {
     if let Ok(v) = std::env::var("FRAME_MERGES") {
         cfg.frame_merges = v == "1";
     }
+    if let Ok(v) = std::env::var("LATE") {
+        let m: Vec<f64> = v.split(',').filter_map(|x| x.parse().ok()).collect();
+        cfg.late = (m.len() == 4).then(|| shieldc::split::Late {
+            from: m[0],
+            stride: m[1] as u64,
+            step_norm: m[2],
+            dyson_terms: m[3] as usize,
+        });
+    }
     if let Ok(v) = std::env::var("STEP") {
         cfg.step = v.parse().unwrap();
     }
@@ -76,6 +85,12 @@ fn main() {
         });
     }
     let mut tm_cfg = shieldc::tm::TmConfig::default();
+    if let Ok(v) = std::env::var("DYSON") {
+        tm_cfg.dyson_terms = v.parse().expect("DYSON");
+    }
+    if let Ok(v) = std::env::var("TM_NORM") {
+        tm_cfg.max_step_norm = v.parse().expect("TM_NORM");
+    }
     if let Ok(v) = std::env::var("MAX_GENS") {
         tm_cfg.max_generators = v.parse().unwrap();
     }

@@ -88,8 +88,13 @@ use crate::tm::{self, FlowRecord};
 
 type V9 = nalgebra::SVector<f64, 9>;
 
-/// Most generators of the difference's zonotope.
-const MAX_GENERATORS: usize = 64;
+/// Most generators of the difference's zonotope. Their propagation is
+/// most of a flight's cost of taking the opening over: measured on the
+/// 4×4 build at MODEL.md's guard (`tm_split … all`, callgrind), 32
+/// instead of 64 take `delta_run` from 14.5e9 to 10.6e9 instructions
+/// (the whole 88.2e9 → 84.1e9) for tubes 0.1–0.3% wider (`(1, 1)`, which
+/// takes the largest difference, 1.3%).
+const MAX_GENERATORS: usize = 32;
 
 /// `δ(ξ) ∈ d0 + D ξ + Z(ξ)` for every `ξ` of the piece.
 #[derive(Clone, Debug)]

@@ -197,6 +197,7 @@ impl Opening {
                     start_t: t,
                     pause_k: Some(km),
                     min_end: 0.0,
+                    stride: 1,
                 };
                 let (out, at, rec) = tm::run_span_recorded(hover, &tm_cfg, st, &span);
                 flows.extend(rec);

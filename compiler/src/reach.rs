@@ -70,6 +70,9 @@ pub(crate) type M9 = SMatrix<f64, 9, 9>;
 
 /// Largest `h ‖|J|‖∞` accepted for a step (the series then converges fast).
 pub(crate) const MAX_STEP_NORM: f64 = 0.9;
+/// The largest step norm `h ‖|J|‖∞` the bounds of `tm::exp_minus_identity`
+/// hold for (its tail); `tm::TmConfig::max_step_norm` is capped by it.
+pub(crate) const MAX_STEP_NORM_SOUND: f64 = 4.0;
 
 /// Relative bound on floating-point error of dot products of length ≤ 11.
 pub(crate) const ERR: f64 = 1e-14;
@@ -576,6 +579,13 @@ pub(crate) struct Span {
     pub(crate) pause_k: Option<u64>,
     /// `t*` is not looked for before this time.
     pub(crate) min_end: f64,
+    /// Each step (before halving) spans this many grid intervals (≥ 1):
+    /// it ends at the next multiple of `stride`, or earlier at `T(d)`, at
+    /// the pause point or at the first grid point at or after `min_end`.
+    /// The points visited are a function of `k` alone, whatever the
+    /// start, so spans with the same stride meet at the same step ends
+    /// (`split::union`, common `t*`).
+    pub(crate) stride: u64,
 }
 
 impl Span {
@@ -585,6 +595,7 @@ impl Span {
             start_t: 0.0,
             pause_k: None,
             min_end,
+            stride: 1,
         }
     }
 }
@@ -604,10 +615,15 @@ pub(crate) enum Driven {
     },
 }
 
+/// The number of grid steps up to `T` (grid point `T` itself).
+pub(crate) fn grid_n_before(big_t: f64, step: f64) -> u64 {
+    (big_t / step).ceil().max(1.0) as u64
+}
+
 /// The step grid of [`drive`]: `n_before` equal steps up to `T` exactly,
 /// then `step`. Returns the time of grid point `k`.
 pub(crate) fn grid_time(big_t: f64, step: f64, k: u64) -> f64 {
-    let n_before = (big_t / step).ceil().max(1.0) as u64;
+    let n_before = grid_n_before(big_t, step);
     let h_before = big_t / n_before as f64;
     if k < n_before {
         k as f64 * h_before
@@ -661,8 +677,24 @@ pub(crate) fn drive_span(
     };
     let mut t = span.start_t;
     let mut k: u64 = span.start_k;
+    let stride = span.stride.max(1);
+    let n_before = grid_n_before(big_t, step);
+    let k_min_end = (span.min_end > big_t)
+        .then(|| grid_k_at_or_after(big_t, step, span.min_end))
+        .flatten();
     loop {
-        let t1 = grid_time(big_t, step, k + 1);
+        // The next point visited: a multiple of the stride, unless one of
+        // the points every span must stop at comes first.
+        let mut k_next = (k / stride + 1) * stride;
+        for must in [Some(n_before), span.pause_k, k_min_end]
+            .into_iter()
+            .flatten()
+        {
+            if must > k {
+                k_next = k_next.min(must);
+            }
+        }
+        let t1 = grid_time(big_t, step, k_next);
         // Sub-steps from t to t1, halving on failure.
         let mut h = t1 - t;
         let mut fails = 0;
@@ -690,7 +722,7 @@ pub(crate) fn drive_span(
                 Err(_) => return done(Status::Unverified(Unverified::Diverged), t, steps, max_hw),
             }
         }
-        k += 1;
+        k = k_next;
         let dbox = eng.deviation(t);
         if !dbox.iter().all(|x| x.is_finite()) {
             return done(Status::Unverified(Unverified::Diverged), t, steps, max_hw);
@@ -803,6 +835,123 @@ pub fn tube(prob: &FlightProblem, cfg: &ReachConfig) -> Tube {
 mod tests {
     use super::*;
 
+    /// An engine that records the steps asked of it, refuses those longer
+    /// than `max_h`, and never ends the flight (its deviation box is
+    /// unbounded... until `fit_from`, from where it fits any guard).
+    struct Recorder {
+        asked: Vec<(f64, f64)>,
+        max_h: f64,
+        fit_from: f64,
+    }
+
+    impl Integrator for Recorder {
+        fn step(&mut self, t0: f64, t1: f64) -> Result<TubeStep, StepFail> {
+            self.asked.push((t0, t1));
+            if t1 - t0 > self.max_h {
+                return Err(StepFail::Retry);
+            }
+            Ok(TubeStep {
+                t0,
+                t1,
+                lo: [-1.0, -1.0, 10.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                hi: [1.0, 1.0, 10.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            })
+        }
+        fn deviation(&mut self, t: f64) -> [Iv; 9] {
+            let w = if t >= self.fit_from { 0.0 } else { 1e9 };
+            [Iv::sym(w); 9]
+        }
+    }
+
+    /// With a stride, a span stops at the multiples of the stride, and at
+    /// `T`, its pause point and the first point at or after `min_end`
+    /// wherever they fall; refused steps are halved within one stride; a
+    /// stride of 1 visits every grid point.
+    #[test]
+    fn a_span_with_a_stride_visits_its_multiples_and_the_points_it_must() {
+        let prob = crate::compile::default_spec_flight([1, 0]);
+        let big_t = prob.leg.duration;
+        let step = 0.015;
+        let n_before = grid_n_before(big_t, step);
+        let ends = |rec: &Recorder| -> Vec<f64> {
+            let mut v: Vec<f64> = Vec::new();
+            for &(_, t1) in &rec.asked {
+                if v.last() != Some(&t1) {
+                    v.push(t1);
+                }
+            }
+            v
+        };
+        for (stride, start_k, pause) in [
+            (1u64, 3u64, None),
+            (3, 5, None),
+            (4, 10, Some(n_before + 7)),
+        ] {
+            let mut rec = Recorder {
+                asked: Vec::new(),
+                max_h: 1.0,
+                fit_from: f64::INFINITY,
+            };
+            let span = Span {
+                start_k,
+                start_t: grid_time(big_t, step, start_k),
+                pause_k: pause,
+                min_end: big_t + 0.1,
+                stride,
+            };
+            let out = drive_span(&prob, step, 8, &span, &mut rec);
+            // Visited: multiples of the stride, T, the pause point and the
+            // point at or after min_end (until the pause, if any).
+            let k_min_end = grid_k_at_or_after(big_t, step, span.min_end).unwrap();
+            let last = pause.unwrap_or(n_before + 10_000);
+            let want: Vec<f64> = (start_k + 1..=last)
+                .filter(|&k| k % stride == 0 || k == n_before || Some(k) == pause || k == k_min_end)
+                .map(|k| grid_time(big_t, step, k))
+                .collect();
+            let got = ends(&rec);
+            assert!(got.len() > 20 && got.len() <= want.len(), "stride {stride}");
+            assert_eq!(got[..], want[..got.len()], "stride {stride}");
+            match (pause, out) {
+                (Some(k), Driven::Paused { k: at, .. }) => assert_eq!(at, k),
+                (None, Driven::Done(t)) => {
+                    assert_eq!(t.status, Status::Unverified(Unverified::NotSettled))
+                }
+                (_, other) => panic!("stride {stride}: {other:?}"),
+            }
+        }
+        // Refused steps are halved inside the stride, and the span ends at
+        // the first point at or after min_end where the set fits (here
+        // not a multiple of the stride).
+        let mut rec = Recorder {
+            asked: Vec::new(),
+            max_h: 0.02,
+            fit_from: big_t,
+        };
+        let min_end = grid_time(big_t, step, n_before + 5);
+        let span = Span {
+            start_k: 8,
+            start_t: grid_time(big_t, step, 8),
+            pause_k: None,
+            min_end,
+            stride: 4,
+        };
+        let Driven::Done(t) = drive_span(&prob, step, 8, &span, &mut rec) else {
+            panic!("paused without a pause point")
+        };
+        assert_eq!(t.status, Status::Verified);
+        assert_eq!(t.t_end, min_end);
+        assert!(
+            rec.asked.iter().any(|&(a, b)| b - a > 0.02),
+            "no step was refused"
+        );
+        for s in &t.steps {
+            assert!(s.t1 - s.t0 <= 0.02);
+        }
+        for w in t.steps.windows(2) {
+            assert_eq!(w[0].t1, w[1].t0);
+        }
+    }
+
     #[test]
     fn grid_k_at_or_after_is_the_first_grid_point_not_before() {
         for (big_t, step) in [
@@ -839,6 +988,7 @@ mod tests {
             start_t: grid_time(prob.leg.duration, cfg.step, 100),
             pause_k: None,
             min_end: 0.0,
+            stride: 1,
         };
         for bad in [f64::NAN, f64::INFINITY, -1.0] {
             let mut half = prob.guard;

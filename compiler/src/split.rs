@@ -164,6 +164,9 @@ pub struct SplitConfig {
     /// guard, 0.015 s took 202.7 s against 250.9 s at 0.01 s (and 211.9 s
     /// at 0.02 s, 213.2 s at 0.0125 s), every flight at least as tight.
     pub step: f64,
+    /// Longer steps, once the loop has contracted the set (`Late`).
+    /// `None`: the grid's step throughout.
+    pub late: Option<Late>,
     /// `(first, every)`: from time `first` (s) on, every `every` seconds, a
     /// set that runs to the flight's end is offered to the first-order
     /// engine (`reach`, from the symmetric hull of its box): once the loop
@@ -242,6 +245,27 @@ pub struct Lower {
     pub jacobian_order: usize,
 }
 
+/// From `from` (s) on, a set that runs to the flight's end (the framed
+/// whole, a merged set: `run_to_end`) steps over `stride` grid intervals
+/// at a time (halved where a step is refused), with the accuracy control
+/// `TmConfig::max_step_norm` raised to `step_norm`. The widest part of a
+/// tube comes before 1 s, where the step and its control stay as they
+/// are: raising the control there widens every tube (3–4% at 1.2, 11–30%
+/// at 1.5), and from the reframing at 0.5 s on it makes `(0, 1)`'s and
+/// `(1, 0)`'s framed sets fail and be cut. Once the loop has contracted
+/// the set, longer steps cost no measurable tightness. Soundness does
+/// not depend on it (`tm::try_step` caps the norm at what its bounds hold
+/// for; the tube's steps are as sound at any length).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Late {
+    pub from: f64,
+    pub stride: u64,
+    pub step_norm: f64,
+    /// `TmConfig::dyson_terms` for those steps: the series' last term is
+    /// wrapped by `exp(h ‖|J|‖∞) − 1`, which the longer steps make large.
+    pub dyson_terms: usize,
+}
+
 /// When, at a merge time where the whole set cannot be merged, subtrees of
 /// pieces are merged instead (each into one set, run on to the next merge
 /// time). Soundness does not depend on it.
@@ -266,6 +290,12 @@ impl Default for SplitConfig {
             initial_pieces: 64,
             reframe_at: Some(0.5),
             step: 0.015,
+            late: Some(Late {
+                from: 1.0,
+                stride: 2,
+                step_norm: 1.5,
+                dyson_terms: 6,
+            }),
             handoff: Some((2.0, 0.5)),
             lower: Some(Lower {
                 from: 1.0,
@@ -519,6 +549,7 @@ fn tube_of_part(
                 start_t: pc.t,
                 pause_k: target,
                 min_end: 0.0,
+                stride: 1,
             };
             stats.runs += 1;
             let (out, st) = match target {
@@ -609,6 +640,7 @@ fn tube_of_part(
             start_t: t,
             pause_k: None,
             min_end: 0.0,
+            stride: 1,
         };
         stats.runs += 1;
         // At the reframing (and with `frame_merges` at every merge), the
@@ -734,6 +766,7 @@ fn tube_of_part(
                     start_t: pc.t0,
                     pause_k: None,
                     min_end: t_star,
+                    stride: 1,
                 };
                 let st = start_state(&pc.frame, &pc.b);
                 let again = run_to_end(prob, tm_cfg, cfg, st, span, &mut stats);
@@ -801,15 +834,30 @@ fn run_to_end(
     let lower = cfg.lower;
     let mut pauses = handoffs.clone();
     pauses.extend(lower.map_or_else(Vec::new, |l| schedule(l.from, 0.5)));
+    // The longer steps start at a pause too (or at once, if the span
+    // starts after `from`).
+    let late = cfg.late;
+    let late_k = late.and_then(|l| schedule(l.from, t_limit).first().copied());
+    pauses.extend(late_k);
     pauses.sort_unstable();
     pauses.dedup();
     let mut tm_cfg = *tm_cfg;
     let tm_cfg = &mut tm_cfg;
+    let go_late = |tm_cfg: &mut TmConfig, span: &mut Span| {
+        if let Some(l) = late {
+            tm_cfg.max_step_norm = l.step_norm;
+            tm_cfg.dyson_terms = l.dyson_terms;
+            span.stride = l.stride;
+        }
+    };
     let reach_cfg = reach::ReachConfig {
         step,
         ..reach::ReachConfig::default()
     };
     let (mut st, mut span) = (st, span);
+    if late.is_some_and(|l| span.start_t >= l.from) {
+        go_late(tm_cfg, &mut span);
+    }
     let mut steps: Vec<TubeStep> = Vec::new();
     let mut max_hw = 0.0f64;
     let done = |t: Tube, mut steps: Vec<TubeStep>, max_hw: f64| {
@@ -843,8 +891,14 @@ fn run_to_end(
             start_t: t,
             ..span
         };
+        if Some(k) == late_k {
+            go_late(tm_cfg, &mut span);
+        }
         if handoffs.contains(&k) {
-            if let Some(tail) = offer(prob, &reach_cfg, &st, &span, t) {
+            // The first-order engine keeps the grid's own step: its
+            // steps cost little, and its bounds are first-order in `h`.
+            let grid = Span { stride: 1, ..span };
+            if let Some(tail) = offer(prob, &reach_cfg, &st, &grid, t) {
                 stats.handoffs += 1;
                 stats.handed_off_at = Some(stats.handed_off_at.map_or(t, |h: f64| h.max(t)));
                 return done(tail, steps, max_hw);
@@ -1036,6 +1090,7 @@ impl Merger<'_> {
             start_t: t,
             pause_k: Some(self.until),
             min_end: 0.0,
+            stride: 1,
         };
         self.stats.runs += 1;
         let (out, st) = tm::run_span(self.prob, self.tm_cfg, TmState::from_box(&b), &span);

@@ -310,6 +310,7 @@ fn split_tubes_contain_sampled_flights() {
         frame_merges: false,
         share_opening: None,
         lower: None,
+        late: SplitConfig::default().late,
     };
     let (tube, st) = split::tube(&prob, &cfg, &groups);
     eprintln!("split 0.8 guard, group merges: {:?}, {st:?}", tube.status);

@@ -140,8 +140,9 @@ impl AffM {
 }
 
 /// Flow Jacobian over a step: `Σ_{k<K} h^k/k! J^k + h^K/K! J^K [Y]`, with
-/// `|Y - I| ≤ c` entrywise on the step (as `reach::flow_jacobian`, whose
-/// caller checks `h ‖|J|‖∞ < 0.9` and computes `c`).
+/// `|Y - I| ≤ c` entrywise on the step (as `reach::flow_jacobian`; the
+/// caller computes `c = exp(h ‖|J|‖∞) − 1`, a bound for any step, and
+/// bounds the step's norm only to control its accuracy).
 pub fn flow(j: &AffM, h: f64, terms: usize, c: f64) -> Option<AffM> {
     let terms = terms.max(1);
     let mut m = AffM::identity();

@@ -5,4 +5,6 @@
 //! by forward-mode AD, the Dyson/Picard series for the flow Jacobian with the
 //! Grönwall tail, and Girard's zonotope order reduction.
 
-pub(crate) use crate::reach::{a_priori, jacobian_iv, ERR, M9, MAX_STEP_NORM, MR, TINY};
+pub(crate) use crate::reach::{
+    a_priori, jacobian_iv, ERR, M9, MAX_STEP_NORM, MAX_STEP_NORM_SOUND, MR, TINY,
+};

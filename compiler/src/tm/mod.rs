@@ -99,6 +99,9 @@ pub struct TmConfig {
     /// order than the flow's costs little precision and saves most of the
     /// `Dual<Tm>` arithmetic.
     pub jacobian_order: usize,
+    /// A step is refused (and halved) unless `h ‖|J|‖∞` over its a-priori
+    /// box is below this: the step's accuracy control.
+    pub max_step_norm: f64,
 }
 
 impl Default for TmConfig {
@@ -110,6 +113,7 @@ impl Default for TmConfig {
             tm_jacobian: true,
             affine_errors: true,
             jacobian_order: 2,
+            max_step_norm: lohner::MAX_STEP_NORM,
         }
     }
 }
@@ -564,7 +568,9 @@ fn try_step<const N: usize>(
     // [Y] over the step: |Y - I| ≤ c entrywise (see reach::flow_jacobian).
     let n_abs = (jac0.mid.abs() + jac0.rad) * h;
     let norm = reach::row_sum_norm(&n_abs);
-    if !(norm < lohner::MAX_STEP_NORM) {
+    // The accuracy control (the bounds below hold up to
+    // `MAX_STEP_NORM_SOUND`, whatever the configuration asks).
+    if !(norm < cfg.max_step_norm.min(lohner::MAX_STEP_NORM_SOUND)) {
         return Err(StepFail::Retry);
     }
     let Validated { flow: x, w } =
@@ -651,11 +657,16 @@ fn try_step<const N: usize>(
 }
 
 /// Entrywise upper bound of `exp(A) - I` for a non-negative matrix `A` with
-/// `‖A‖∞ ≤ norm < 1`: `Σ_{k=1}^{6} A^k/k!` (non-negative terms, computed with
-/// relative error ≤ γ_60 < 1e-12) plus, in every entry, the tail
-/// `Σ_{k≥7} norm^k/k! ≤ 2 norm^7/7!` (entries of `A^k` are at most
-/// `‖A‖∞^k`).
+/// `‖A‖∞ ≤ norm < 4` ([`lohner::MAX_STEP_NORM_SOUND`]): `Σ_{k=1}^{6}
+/// A^k/k!` (non-negative terms, computed with relative error ≤ γ_60 <
+/// 1e-12) plus, in every entry, the tail `Σ_{k≥7} norm^k/k! ≤ norm^7/7! ·
+/// Σ_j (norm/8)^j ≤ 2 norm^7/7!` (entries of `A^k` are at most
+/// `‖A‖∞^k`). For a larger or NaN `norm`, every entry is `+∞` (no
+/// bound: whatever uses it fails closed).
 pub(crate) fn exp_minus_identity(a: &lohner::M9, norm: f64) -> lohner::M9 {
+    if !(norm < lohner::MAX_STEP_NORM_SOUND) {
+        return lohner::M9::repeat(f64::INFINITY);
+    }
     let mut term = *a;
     let mut sum = *a;
     for k in 2..=6 {
@@ -1119,6 +1130,61 @@ pub(crate) fn run_span_recorded(
 mod tests {
     use super::*;
 
+    /// `exp_minus_identity` bounds `exp(A) − I` entrywise up to its cap
+    /// (the longer steps of `split::SplitConfig::late_step_norm` use it
+    /// above the first-order engine's 0.9), and gives no bound past it.
+    #[test]
+    fn exp_minus_identity_bounds_up_to_its_cap() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for &target in &[0.3, 0.9, 1.5, 2.5, 3.9] {
+            for _ in 0..50 {
+                // Sparse and dense non-negative matrices, scaled to the norm.
+                let a = lohner::M9::from_fn(|_, _| {
+                    if rng.random_range(0.0..1.0) < 0.4 {
+                        0.0
+                    } else {
+                        rng.random_range(0.0..1.0)
+                    }
+                });
+                let n0 = reach::row_sum_norm(&a);
+                if n0 == 0.0 {
+                    continue;
+                }
+                let a = a * (target / n0);
+                let norm = reach::row_sum_norm(&a).next_up();
+                // The series to 80 terms (the rest is below 4^80/80!).
+                let mut term = lohner::M9::identity();
+                let mut sum = lohner::M9::zeros();
+                for k in 1..=80 {
+                    term = term * a / k as f64;
+                    sum += term;
+                }
+                let e = exp_minus_identity(&a, norm);
+                for (b, x) in e.iter().zip(sum.iter()) {
+                    assert!(*b >= *x * (1.0 + 1e-13), "norm {target}: {b} < {x}");
+                }
+            }
+        }
+        // Where an entry of `A^k` is `‖A‖∞^k` (the tail's bound is tight).
+        for &target in &[0.9f64, 2.0, 3.9] {
+            let a = lohner::M9::identity() * target;
+            let e = exp_minus_identity(&a, target);
+            let exact = target.exp() - 1.0;
+            assert!(
+                e[(0, 0)] >= exact * (1.0 + 1e-13),
+                "{target}: {} < {exact}",
+                e[(0, 0)]
+            );
+        }
+        let a = lohner::M9::from_element(4.0 / 9.0);
+        for norm in [4.0, f64::NAN, f64::INFINITY] {
+            assert!(exp_minus_identity(&a, norm)
+                .iter()
+                .all(|x| *x == f64::INFINITY));
+        }
+    }
+
     /// The remembered reference is bit for bit the computed one (up to the
     /// sign of zero coefficients), on a miss and on a hit, and different
     /// parameters are not served another's.
@@ -1266,6 +1332,7 @@ mod tests {
             start_t: 0.0,
             pause_k: Some(k),
             min_end: 0.0,
+            stride: 1,
         };
         let (out, st) = run_span(&prob, &cfg, TmState::from_box(&init), &span);
         assert!(matches!(out, reach::Driven::Paused { .. }));
@@ -1345,6 +1412,7 @@ mod tests {
                 start_t: reach::grid_time(prob.leg.duration, cfg.step, k),
                 pause_k: Some(k + 20),
                 min_end: 0.0,
+                stride: 1,
             };
             let (small, s_end) = run_span(&prob, &cfg, low.clone(), &span);
             let (big, b_end) =
