@@ -222,6 +222,7 @@ impl Frame {
             poly,
             gens: Vec::new(),
             hull: [0.0; 9],
+            last: None,
         })
     }
 }
@@ -253,6 +254,7 @@ mod tests {
             poly,
             gens,
             hull: [0.0; 9],
+            last: None,
         };
         st.hull = super::super::affine::hull(&st.gens);
         st

@@ -77,6 +77,7 @@ use crate::scalar::Dual;
 use affine::{AGen, AffM};
 use lohner::{ERR, MR, TINY};
 pub use poly::{Tm, TmN};
+use std::sync::Arc;
 
 /// Tuning of the Taylor-model engine. Soundness does not depend on it.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -708,6 +709,23 @@ pub struct TmState<const N: usize = { poly::NC }> {
     gens: Vec<AGen>,
     /// Box hull of the error zonotope, kept in step with `gens`.
     hull: [f64; 9],
+    /// The last step of the run that ended here, for the run that
+    /// resumes it: a pause point then costs nothing.
+    last: Option<Arc<Carry>>,
+}
+
+/// What a run keeps of its last step (`TmEngine::last`, in order-3
+/// storage): the continued flow is the next step's first Picard guess and
+/// the remainder its first candidate. Guesses only: nothing of it is
+/// trusted, the validation decides (`tm_step_guided`). Without it every
+/// resumed run started with full guesses (the opening pauses every five
+/// grid steps, a flight that runs to its end at every offer of a handoff
+/// or a lowering).
+#[derive(Debug)]
+struct Carry {
+    h: f64,
+    flow: Models<{ poly::NC }>,
+    w: [Iv; 9],
 }
 
 impl TmState {
@@ -717,6 +735,7 @@ impl TmState {
             poly: core::array::from_fn(|i| init.model(i)),
             gens: Vec::new(),
             hull: [0.0; 9],
+            last: None,
         }
     }
     /// A set with unbounded models: a flight from it diverges at once
@@ -726,12 +745,14 @@ impl TmState {
             poly: core::array::from_fn(|_| Tm::entire()),
             gens: Vec::new(),
             hull: [0.0; 9],
+            last: None,
         }
     }
     /// The set's image under the mirror `x ↦ s ⊙ x` (`s` a vector of
     /// signs): exact, the signs of its rows flipped.
     pub fn mirrored(&self, s: &[f64; 9]) -> TmState {
         let mut st = self.clone();
+        st.last = None;
         for (i, _) in s.iter().enumerate().filter(|(_, &si)| si < 0.0) {
             st.poly[i] = -st.poly[i];
             for g in st.gens.iter_mut() {
@@ -749,6 +770,7 @@ impl TmState {
     pub fn lowered(&self, d: usize) -> Option<TmState> {
         let mut half = [0.0f64; 9];
         let mut st = self.clone();
+        st.last = None;
         for i in 0..9 {
             let t = self.poly[i].truncated(d);
             let mut q = t;
@@ -882,6 +904,7 @@ impl<const N: usize> TmState<N> {
             poly: core::array::from_fn(|i| self.poly[i].narrow::<M>(poly::DEG)),
             gens: self.gens.clone(),
             hull: self.hull,
+            last: self.last.clone(),
         }
     }
 }
@@ -1103,15 +1126,27 @@ fn run_span_kept<const N: usize>(
     span: &reach::Span,
     keep: bool,
 ) -> (reach::Driven, TmState, Vec<FlowRecord>) {
+    let mut st = st;
+    // (Widened to order-3 storage and narrowed back: the same
+    // coefficients, order and remainder.)
+    let last = st.last.take().map(|c| {
+        let flow: Models<N> = Box::new(core::array::from_fn(|i| c.flow[i].narrow(poly::DEG)));
+        (c.h, flow, c.w)
+    });
     let mut eng = TmEngine {
         prob,
         cfg,
         st,
         obs: &mut |_, _, _| {},
-        last: None,
+        last,
         rec: keep.then(Vec::new),
     };
     let out = reach::drive_span(prob, cfg.step, 8, span, &mut eng);
+    eng.st.last = eng.last.map(|(h, flow, w)| {
+        let flow: Models<{ poly::NC }> =
+            Box::new(core::array::from_fn(|i| flow[i].narrow(poly::DEG)));
+        Arc::new(Carry { h, flow, w })
+    });
     (out, eng.st.stored(), eng.rec.unwrap_or_default())
 }
 
@@ -1393,6 +1428,49 @@ mod tests {
             "the linear part is not what holds the samples"
         );
         assert!(worst > 0.9, "the zonotope is loose: {worst}");
+    }
+
+    /// A run resumed from a pause carries on with the paused run's last
+    /// step (`Carry`): pausing changes no bit of the tube or the set.
+    /// Resumed without it, the first step starts from full guesses and
+    /// the tube differs in its last digits (so this would catch a carry
+    /// that is lost).
+    #[test]
+    fn a_pause_changes_nothing() {
+        let (prob, cfg, st, k) = set_at_0_3s();
+        assert!(st.last.is_some(), "the run to 0.3 s kept its last step");
+        let span = |from: u64, to: u64| reach::Span {
+            start_k: from,
+            start_t: reach::grid_time(prob.leg.duration, cfg.step, from),
+            pause_k: Some(to),
+            min_end: 0.0,
+            stride: 1,
+        };
+        let steps = |d: reach::Driven| match d {
+            reach::Driven::Paused { steps, .. } => steps,
+            reach::Driven::Done(t) => panic!("ended: {:?}", t.status),
+        };
+        let bits = |v: &[TubeStep]| -> Vec<_> {
+            v.iter()
+                .map(|s| (s.lo.map(f64::to_bits), s.hi.map(f64::to_bits)))
+                .collect()
+        };
+        let bx = |s: &TmState| s.deviation_box().map(|v| (v.lo.to_bits(), v.hi.to_bits()));
+        let (whole, w_end) = run_span(&prob, &cfg, st.clone(), &span(k, k + 12));
+        let whole = steps(whole);
+        let (first, mid) = run_span(&prob, &cfg, st.clone(), &span(k, k + 5));
+        let mut parts = steps(first);
+        let (second, p_end) = run_span(&prob, &cfg, mid.clone(), &span(k + 5, k + 12));
+        parts.extend(steps(second));
+        assert_eq!(bits(&whole), bits(&parts));
+        assert_eq!(bx(&w_end), bx(&p_end));
+        let mut fresh = mid;
+        fresh.last = None;
+        let (second, f_end) = run_span(&prob, &cfg, fresh, &span(k + 5, k + 12));
+        let mut cold = steps(run_span(&prob, &cfg, st, &span(k, k + 5)).0);
+        cold.extend(steps(second));
+        assert_ne!(bits(&whole), bits(&cold));
+        assert_ne!(bx(&w_end), bx(&f_end));
     }
 
     /// A set of order 2 or 1 runs in the smaller storage `run_span` picks
