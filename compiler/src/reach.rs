@@ -835,9 +835,9 @@ pub fn tube(prob: &FlightProblem, cfg: &ReachConfig) -> Tube {
 mod tests {
     use super::*;
 
-    /// An engine that records the steps asked of it, refuses those longer
-    /// than `max_h`, and never ends the flight (its deviation box is
-    /// unbounded... until `fit_from`, from where it fits any guard).
+    /// An engine that records the steps asked of it and refuses those
+    /// longer than `max_h`; its deviation box fits no guard before
+    /// `fit_from` and every guard from then on.
     struct Recorder {
         asked: Vec<(f64, f64)>,
         max_h: f64,

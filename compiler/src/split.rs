@@ -251,8 +251,9 @@ pub struct Lower {
 /// `TmConfig::max_step_norm` raised to `step_norm`. The widest part of a
 /// tube comes before 1 s, where the step and its control stay as they
 /// are: raising the control there widens every tube (3–4% at 1.2, 11–30%
-/// at 1.5), and from the reframing at 0.5 s on it makes `(0, 1)`'s and
-/// `(1, 0)`'s framed sets fail and be cut. Once the loop has contracted
+/// at 1.5), and from the reframing at 0.5 s on it makes `(1, 0)`'s framed
+/// set fail and be cut (from 0.75 s it saves `(1, 0)` 24 of 323 steps and
+/// changes no other flight). Once the loop has contracted
 /// the set, longer steps cost no measurable tightness. Soundness does
 /// not depend on it (`tm::try_step` caps the norm at what its bounds hold
 /// for; the tube's steps are as sound at any length).
