@@ -165,7 +165,7 @@ impl Opening {
             ..*tm_cfg
         };
         let big_t = hover.leg.duration;
-        let n_before = (big_t / cfg.step).ceil().max(1.0) as u64;
+        let n_before = reach::grid_n_before(big_t, cfg.step);
         let t_r = cfg.reframe_at?;
         let k_r = (1..n_before).find(|&k| reach::grid_time(big_t, cfg.step, k) >= t_r)?;
         let mut mark_ks: Vec<u64> = (1..=k_r / MARK_EVERY).map(|m| m * MARK_EVERY).collect();

@@ -640,7 +640,7 @@ pub(crate) fn grid_k_at_or_after(big_t: f64, step: f64, t: f64) -> Option<u64> {
     if !t.is_finite() {
         return None;
     }
-    let n_before = (big_t / step).ceil().max(1.0) as u64;
+    let n_before = grid_n_before(big_t, step);
     let mut k = if t <= big_t {
         (t / big_t * n_before as f64).floor().max(1.0) as u64
     } else {

@@ -501,7 +501,7 @@ fn tube_of_part(
     let mut stats = SplitStats::default();
     // Pause points: the reframing's and the merge times' grid points (before
     // `T(d)`), then the flight's end.
-    let n_before = (big_t / step).ceil().max(1.0) as u64;
+    let n_before = reach::grid_n_before(big_t, step);
     let grid_k = |tm: f64| (1..n_before).find(|&k| reach::grid_time(big_t, step, k) >= tm);
     // From the whole shared opening, the reframing is at its end.
     let reframe_k = match opening {

@@ -714,18 +714,31 @@ pub struct TmState<const N: usize = { poly::NC }> {
     last: Option<Arc<Carry>>,
 }
 
-/// What a run keeps of its last step (`TmEngine::last`, in order-3
-/// storage): the continued flow is the next step's first Picard guess and
-/// the remainder its first candidate. Guesses only: nothing of it is
+/// A step's length, validated flow and validating remainder, kept by the
+/// engine (`TmEngine::last`) and, in order-3 storage, by the set a run
+/// ends with (`TmState::last`): the continued flow is the next step's
+/// first Picard guess and the remainder its first candidate. Guesses only: nothing of it is
 /// trusted, the validation decides (`tm_step_guided`). Without it every
 /// resumed run started with full guesses (the opening pauses every five
 /// grid steps, a flight that runs to its end at every offer of a handoff
 /// or a lowering).
 #[derive(Debug)]
-struct Carry {
+struct Carry<const N: usize = { poly::NC }> {
     h: f64,
-    flow: Models<{ poly::NC }>,
+    flow: Models<N>,
     w: [Iv; 9],
+}
+
+impl<const N: usize> Carry<N> {
+    /// The same in storage of `M` coefficients (exact, to and from the
+    /// order-3 storage, for a flow of an order `M` holds).
+    fn stored<const M: usize>(&self) -> Carry<M> {
+        Carry {
+            h: self.h,
+            flow: Box::new(core::array::from_fn(|i| self.flow[i].narrow(poly::DEG))),
+            w: self.w,
+        }
+    }
 }
 
 impl TmState {
@@ -920,10 +933,10 @@ struct TmEngine<'a, 'o, const N: usize> {
     cfg: &'a TmConfig,
     st: TmState<N>,
     obs: Observer<'o>,
-    /// The last step's length, flow and validating remainder: the
-    /// remainder is the first candidate for the next step of the same
-    /// length, and the flow continued its first guess (`tm_step_guided`).
-    last: Option<(f64, Models<N>, [Iv; 9])>,
+    /// The last step: its remainder is the first candidate for the next
+    /// step of the same length, and its flow continued the first guess
+    /// (`tm_step_guided`).
+    last: Option<Carry<N>>,
     /// Where to keep the steps' flows, if anywhere.
     rec: Option<Vec<FlowRecord>>,
 }
@@ -935,15 +948,15 @@ impl<const N: usize> reach::Integrator for TmEngine<'_, '_, N> {
         let last = self
             .last
             .as_ref()
-            .filter(|l| (l.0 - (t1 - t0)).abs() <= 1e-9 * l.0);
-        let hint = last.map(|l| l.2);
+            .filter(|l| (l.h - (t1 - t0)).abs() <= 1e-9 * l.h);
+        let hint = last.map(|l| l.w);
         // The last flow continued is the next step's first guess if the
         // steps are as long (`τ` shifts by one). Within rounding, not
         // exactly: the grid's step ends `k T / n` give lengths that differ
         // in the last bits, and exact equality left 43% of `(1, 1)`'s
         // steps without it (the guess needs no rigour: the validation has
         // it all).
-        let prev = last.map(|l| &*l.1);
+        let prev = last.map(|l| &*l.flow);
         let out = try_step(
             self.prob,
             cfg,
@@ -966,7 +979,11 @@ impl<const N: usize> reach::Integrator for TmEngine<'_, '_, N> {
                 dev: out.dev,
             });
         }
-        self.last = Some((t1 - t0, out.flow, out.w));
+        self.last = Some(Carry {
+            h: t1 - t0,
+            flow: out.flow,
+            w: out.w,
+        });
         st.poly = out.poly;
         st.gens = out.gens;
         affine::reduce(&mut st.gens, cfg.max_generators);
@@ -1127,12 +1144,7 @@ fn run_span_kept<const N: usize>(
     keep: bool,
 ) -> (reach::Driven, TmState, Vec<FlowRecord>) {
     let mut st = st;
-    // (Widened to order-3 storage and narrowed back: the same
-    // coefficients, order and remainder.)
-    let last = st.last.take().map(|c| {
-        let flow: Models<N> = Box::new(core::array::from_fn(|i| c.flow[i].narrow(poly::DEG)));
-        (c.h, flow, c.w)
-    });
+    let last = st.last.take().map(|c| c.stored());
     let mut eng = TmEngine {
         prob,
         cfg,
@@ -1142,11 +1154,7 @@ fn run_span_kept<const N: usize>(
         rec: keep.then(Vec::new),
     };
     let out = reach::drive_span(prob, cfg.step, 8, span, &mut eng);
-    eng.st.last = eng.last.map(|(h, flow, w)| {
-        let flow: Models<{ poly::NC }> =
-            Box::new(core::array::from_fn(|i| flow[i].narrow(poly::DEG)));
-        Arc::new(Carry { h, flow, w })
-    });
+    eng.st.last = eng.last.map(|c| Arc::new(c.stored()));
     (out, eng.st.stored(), eng.rec.unwrap_or_default())
 }
 
