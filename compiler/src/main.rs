@@ -218,7 +218,32 @@ fn open_table(path: &Path) -> Result<TableFile, Fail> {
     TableFile::open(path).map_err(|e| Fail::Other(format!("{}: {e}", path.display())))
 }
 
+/// glibc's allocator gives freed memory back to the kernel as soon as the
+/// top of a thread's heap exceeds a threshold it adapts on the fly, and
+/// the Taylor-model engine frees and allocates blocks of a few hundred
+/// kilobytes every step (a set's error generators), so those pages were
+/// faulted in again and again: measured on the 4×4 build at MODEL.md's
+/// guard, 148,000 minor page faults and a third of a second of system
+/// time; with these fixed thresholds 65,000 and an eighth. (mimalloc as
+/// the global allocator, tried instead, saved nothing and doubled the
+/// peak memory.) Only the allocator's parameters change: nothing it
+/// returns, so the tubes are the same bits.
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn keep_freed_memory() {
+    // SAFETY: `mallopt` only sets parameters of the allocator, and this
+    // runs first in `main`, before any other thread exists.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
+        libc::mallopt(libc::M_TOP_PAD, 64 << 20);
+    }
+}
+
+#[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+fn keep_freed_memory() {}
+
 fn main() -> ExitCode {
+    keep_freed_memory();
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,

@@ -403,10 +403,30 @@ pub(crate) fn girard<G: Copy>(
             .unwrap_or(core::cmp::Ordering::Equal)
             .then(a.1.cmp(&b.1))
     });
-    let kept: Vec<G> = scored[..keep].iter().map(|&(_, i)| gens[i]).collect();
-    let boxed: Vec<G> = scored[keep..].iter().map(|&(_, i)| gens[i]).collect();
-    let b = hull(&boxed);
-    *gens = kept;
+    // Into that order in place, cycle by cycle (`gens[k]` becomes the old
+    // `gens[scored[k].1]`): the Taylor-model engine's sets carry hundreds
+    // of generators of 720 bytes, and copying them into new vectors every
+    // step was most of the build's page faults.
+    let mut placed = vec![false; gens.len()];
+    for k in 0..gens.len() {
+        if placed[k] {
+            continue;
+        }
+        let first = gens[k];
+        let mut j = k;
+        loop {
+            placed[j] = true;
+            let from = scored[j].1;
+            if from == k {
+                gens[j] = first;
+                break;
+            }
+            gens[j] = gens[from];
+            j = from;
+        }
+    }
+    let b = hull(&gens[keep..]);
+    gens.truncate(keep);
     for (i, &r) in b.iter().enumerate() {
         if r > 0.0 {
             gens.push(axis(i, r));
@@ -834,6 +854,58 @@ pub fn tube(prob: &FlightProblem, cfg: &ReachConfig) -> Tube {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The in-place reduction keeps and boxes exactly what copying into
+    /// new vectors in score order did (ties included: equal scores keep
+    /// their original order), for many sizes and permutations.
+    #[test]
+    fn girard_in_place_equals_the_copying_reduction() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for case in 0..200 {
+            let n = 1 + case % 60;
+            let max = 10 + case % 25;
+            let gens: Vec<[f64; 9]> = (0..n)
+                .map(|_| {
+                    // Few distinct values, so that scores tie often.
+                    core::array::from_fn(|_| f64::from(rng.random_range(-3i32..=3)) * 0.5)
+                })
+                .collect();
+            let mag = |g: &[f64; 9]| g.map(f64::abs);
+            let axis = |i: usize, r: f64| {
+                let mut g = [0.0; 9];
+                g[i] = r;
+                g
+            };
+            let mut got = gens.clone();
+            girard(&mut got, max, mag, zono_hull, axis);
+            let want = if n <= max {
+                gens.clone()
+            } else {
+                let keep = max - 9;
+                let score = |g: &[f64; 9]| {
+                    let m = mag(g);
+                    m.iter().sum::<f64>() - m.iter().fold(0.0f64, |a, x| a.max(*x))
+                };
+                let mut idx: Vec<usize> = (0..n).collect();
+                idx.sort_by(|&a, &b| {
+                    score(&gens[b])
+                        .partial_cmp(&score(&gens[a]))
+                        .unwrap()
+                        .then(a.cmp(&b))
+                });
+                let mut w: Vec<[f64; 9]> = idx[..keep].iter().map(|&i| gens[i]).collect();
+                let boxed: Vec<[f64; 9]> = idx[keep..].iter().map(|&i| gens[i]).collect();
+                for (i, &r) in zono_hull(&boxed).iter().enumerate() {
+                    if r > 0.0 {
+                        w.push(axis(i, r));
+                    }
+                }
+                w
+            };
+            assert_eq!(got, want, "case {case}: n {n}, max {max}");
+        }
+    }
 
     /// An engine that records the steps asked of it and refuses those
     /// longer than `max_h`; its deviation box fits no guard before
