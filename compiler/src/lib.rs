@@ -24,6 +24,7 @@ pub mod provenance;
 pub mod query;
 pub mod reach;
 pub mod scalar;
+pub(crate) mod simd;
 pub mod spec;
 pub mod split;
 pub mod symmetry;

@@ -49,6 +49,7 @@ impl AffM {
     }
 
     /// `Σ_i |ai|`.
+    #[inline]
     pub(crate) fn sum_abs_ai(&self) -> M9 {
         let mut s = M9::zeros();
         for a in &self.ai {
@@ -198,16 +199,26 @@ pub fn hull(gens: &[AGen]) -> [f64; 9] {
 
 /// `M(ξ) z` for every generator, plus the boxed residual (half-widths).
 pub fn propagate(gens: &[AGen], m: &AffM) -> (Vec<AGen>, [f64; 9]) {
+    crate::simd::dispatch!(propagate_body(gens, m), propagate_avx2(gens, m))
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn propagate_avx2(gens: &[AGen], m: &AffM) -> (Vec<AGen>, [f64; 9]) {
+    propagate_body(gens, m)
+}
+
+#[inline(always)]
+fn propagate_body(gens: &[AGen], m: &AffM) -> (Vec<AGen>, [f64; 9]) {
     let sai = m.sum_abs_ai();
     let mut out = Vec::with_capacity(gens.len() + 9);
     let mut sg = [0.0f64; 9]; // Σ_j |G_j| 1
     let mut hl = [0.0f64; 9]; // Σ_j |g_j| + |G_j| 1
     for gen in gens {
-        let gv = nalgebra::SVector::<f64, 9>::from_column_slice(&gen.g);
-        let g = m.a0 * gv;
-        let mut gx = m.a0 * gen.gx;
+        let g = mat_vec(&m.a0, &gen.g);
+        let mut gx = mat_mat(&m.a0, &gen.gx);
         for i in 0..9 {
-            let col = m.ai[i] * gv;
+            let col = mat_vec(&m.ai[i], &gen.g);
             for r in 0..9 {
                 gx[(r, i)] += col[r];
             }
@@ -232,7 +243,86 @@ pub fn propagate(gens: &[AGen], m: &AffM) -> (Vec<AGen>, [f64; 9]) {
     (out, res)
 }
 
+/// `a v`, each entry summed over `k` in order from the first product, as
+/// nalgebra's product does (the same bits), but inlined, so that it runs
+/// in the vectors of its caller ([`propagate`]'s AVX2 copy).
+#[inline(always)]
+fn mat_vec(a: &M9, v: &[f64; 9]) -> [f64; 9] {
+    let a = a.as_slice();
+    let mut out: [f64; 9] = core::array::from_fn(|r| a[r] * v[0]);
+    for k in 1..9 {
+        let col = &a[9 * k..9 * k + 9];
+        for r in 0..9 {
+            out[r] += col[r] * v[k];
+        }
+    }
+    out
+}
+
+/// `a b`, column by column ([`mat_vec`]).
+#[inline(always)]
+fn mat_mat(a: &M9, b: &M9) -> M9 {
+    let mut out = M9::zeros();
+    for j in 0..9 {
+        let bj: [f64; 9] = core::array::from_fn(|k| b[(k, j)]);
+        let c = mat_vec(a, &bj);
+        out.column_mut(j).copy_from_slice(&c);
+    }
+    out
+}
+
 /// Girard's reduction for affine generators (`reach::girard`).
 pub fn reduce(gens: &mut Vec<AGen>, max: usize) {
     crate::reach::girard(gens, max, AGen::mag, hull, AGen::axis);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// [`propagate`]'s AVX2 copy (`crate::simd`) computes the same bits
+    /// as the plain one, and both as nalgebra's products did (the
+    /// summation order `mat_vec` keeps).
+    #[test]
+    fn propagate_is_the_same_bits_with_and_without_avx2() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let mat =
+            |rng: &mut rand_chacha::ChaCha8Rng| M9::from_fn(|_, _| rng.random_range(-1.5..1.5));
+        let m = AffM {
+            a0: mat(&mut rng),
+            ai: core::array::from_fn(|_| mat(&mut rng)),
+            r: mat(&mut rng).abs(),
+        };
+        let gens: Vec<AGen> = (0..40)
+            .map(|_| AGen {
+                g: core::array::from_fn(|_| rng.random_range(-1.0..1.0)),
+                gx: mat(&mut rng),
+            })
+            .collect();
+        let bits = |x: &[f64]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        let (g1, r1) = propagate_body(&gens, &m);
+        for (gen, out) in gens.iter().zip(&g1) {
+            let gv = nalgebra::SVector::<f64, 9>::from_column_slice(&gen.g);
+            let mut gx = m.a0 * gen.gx;
+            for i in 0..9 {
+                let col = m.ai[i] * gv;
+                for r in 0..9 {
+                    gx[(r, i)] += col[r];
+                }
+            }
+            assert_eq!(bits((m.a0 * gv).as_slice()), bits(&out.g));
+            assert_eq!(bits(gx.as_slice()), bits(out.gx.as_slice()));
+        }
+        #[cfg(target_arch = "x86_64")]
+        if crate::simd::avx2() {
+            // SAFETY: AVX2 is present (checked).
+            let (g2, r2) = unsafe { propagate_avx2(&gens, &m) };
+            assert_eq!(bits(&r1), bits(&r2));
+            for (a, b) in g1.iter().zip(&g2) {
+                assert_eq!(bits(&a.g), bits(&b.g));
+                assert_eq!(bits(a.gx.as_slice()), bits(b.gx.as_slice()));
+            }
+        }
+    }
 }

@@ -238,6 +238,17 @@ fn up(x: f64) -> f64 {
 /// error ≤ γ_{n−1} (Higham, Thm 3.5): the bounds built on it allow for that.
 #[inline]
 fn abs_sum(xs: &[f64]) -> f64 {
+    crate::simd::dispatch!(abs_sum_body(xs), abs_sum_avx2(xs))
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn abs_sum_avx2(xs: &[f64]) -> f64 {
+    abs_sum_body(xs)
+}
+
+#[inline(always)]
+fn abs_sum_body(xs: &[f64]) -> f64 {
     let mut lanes = [0.0f64; 8];
     let mut chunks = xs.chunks_exact(8);
     for ch in &mut chunks {
@@ -249,6 +260,34 @@ fn abs_sum(xs: &[f64]) -> f64 {
         lanes[l] += x.abs();
     }
     lanes.iter().sum()
+}
+
+/// `x *= s` for every coefficient.
+#[inline(always)]
+fn scale_body(xs: &mut [f64], s: f64) {
+    for x in xs.iter_mut() {
+        *x *= s;
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn scale_avx2(xs: &mut [f64], s: f64) {
+    scale_body(xs, s)
+}
+
+/// `x += a · y` coefficient by coefficient (`a` = ±1: exact products).
+#[inline(always)]
+fn axpy_body(xs: &mut [f64], ys: &[f64], a: f64) {
+    for (x, y) in xs.iter_mut().zip(ys) {
+        *x += a * y;
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn axpy_avx2(xs: &mut [f64], ys: &[f64], a: f64) {
+    axpy_body(xs, ys, a)
 }
 
 /// A Taylor model: coefficients `c[m * (KT+1) + k]` of `ξ^m τ^k` and an
@@ -515,11 +554,21 @@ impl<const N: usize, const T: usize> TmN<N, T> {
 
     /// [`Self::scan`] of the monomial rows `rows` alone (the others as if
     /// zero).
-    fn scan_rows(
-        &self,
-        rows: core::ops::Range<usize>,
-        range: bool,
-    ) -> ([f64; DEG + 1], [f64; KT + 1], [bool; NM], Iv) {
+    fn scan_rows(&self, rows: core::ops::Range<usize>, range: bool) -> Scan {
+        crate::simd::dispatch!(
+            self.scan_rows_body(rows, range),
+            self.scan_rows_avx2(rows, range)
+        )
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn scan_rows_avx2(&self, rows: core::ops::Range<usize>, range: bool) -> Scan {
+        self.scan_rows_body(rows, range)
+    }
+
+    #[inline(always)]
+    fn scan_rows_body(&self, rows: core::ops::Range<usize>, range: bool) -> Scan {
         let tb = tables();
         let mut nd = [0.0f64; DEG + 1];
         let mut nt = [0.0f64; KT + 1];
@@ -649,11 +698,16 @@ impl<const N: usize, const T: usize> TmN<N, T> {
 
     /// `self * s` for a double `s`.
     fn scale_exact_err(&self, s: f64) -> Self {
-        let mut out = *self;
-        out.scale_coefs(s);
-        let a = abs_sum(out.live());
-        out.r = self.r * Iv::point(s) + Iv::sym(up(a * ERR) + TINY);
-        out
+        (*self).scaled(s)
+    }
+
+    /// [`Self::scale_exact_err`] of a model the caller gives up (no copy).
+    fn scaled(mut self, s: f64) -> Self {
+        let r = self.r;
+        self.scale_coefs(s);
+        let a = abs_sum(self.live());
+        self.r = r * Iv::point(s) + Iv::sym(up(a * ERR) + TINY);
+        self
     }
 
     /// The live coefficients (order `d`: a prefix).
@@ -667,18 +721,15 @@ impl<const N: usize, const T: usize> TmN<N, T> {
     /// by [`TmN`] and [`Guess`] so that both compute the same polynomials.
     #[inline]
     fn scale_coefs(&mut self, s: f64) {
-        let n = nm(self.d) * T;
-        for x in self.c[..n].iter_mut() {
-            *x *= s;
-        }
+        let xs = &mut self.c[..nm(self.d) * T];
+        crate::simd::dispatch!(scale_body(xs, s), scale_avx2(xs, s))
     }
     #[inline]
     fn add_coefs(&mut self, o: &Self, sign: f64) {
         // (`x + (−1)·y` is `x − y` exactly: negation is exact.)
         let n = nm(self.d) * T;
-        for (x, y) in self.c[..n].iter_mut().zip(&o.c[..n]) {
-            *x += sign * y;
-        }
+        let (xs, ys) = (&mut self.c[..n], &o.c[..n]);
+        crate::simd::dispatch!(axpy_body(xs, ys, sign), axpy_avx2(xs, ys, sign))
     }
 
     /// Adds an interval to the remainder.
@@ -934,6 +985,34 @@ impl<const N: usize, const T: usize> TmN<N, T> {
         nzb: &[bool; NM],
         b_tau: bool,
     ) -> Self {
+        crate::simd::dispatch!(
+            self.product_body(nza, a_tau, o, nzb, b_tau),
+            self.product_avx2(nza, a_tau, o, nzb, b_tau)
+        )
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn product_avx2(
+        &self,
+        nza: &[bool; NM],
+        a_tau: bool,
+        o: &Self,
+        nzb: &[bool; NM],
+        b_tau: bool,
+    ) -> Self {
+        self.product_body(nza, a_tau, o, nzb, b_tau)
+    }
+
+    #[inline(always)]
+    fn product_body(
+        &self,
+        nza: &[bool; NM],
+        a_tau: bool,
+        o: &Self,
+        nzb: &[bool; NM],
+        b_tau: bool,
+    ) -> Self {
         let dm = self.d as usize;
         let tb = tables();
         let mut out = Self::zero();
@@ -1092,7 +1171,7 @@ impl<const N: usize, const T: usize> Scalar for TmN<N, T> {
         self.compose(atan_coef)
     }
     fn scale(self, c: f64) -> Self {
-        self.scale_exact_err(c)
+        self.scaled(c)
     }
 }
 
@@ -1271,6 +1350,83 @@ impl<const N: usize> Scalar for Guess<N> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The AVX2 copies of the kernels (`crate::simd`) compute the same
+    /// bits as the plain ones: dense random models of every order, with
+    /// and without `τ`, and sparse ones (zero rows), all in every kernel.
+    /// (On a CPU without AVX2 there is nothing to compare.)
+    #[test]
+    fn kernels_are_the_same_bits_with_and_without_avx2() {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use rand::{Rng, SeedableRng};
+            if !crate::simd::avx2() {
+                return;
+            }
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+            let bits = |x: &[f64]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            for case in 0..60 {
+                let d = (case % 4) as u8;
+                let mut model = || {
+                    let mut t = TmN::<NC>::zero();
+                    t.d = d;
+                    let tau = case % 3 != 0;
+                    for m in 0..nm(d) {
+                        if rng.random_bool(0.3) {
+                            continue;
+                        }
+                        for k in 0..=KT {
+                            if k == 0 || tau {
+                                t.c[at::<{ KT + 1 }>(m, k)] = rng.random_range(-2.0..2.0);
+                            }
+                        }
+                    }
+                    t.r = Iv::sym(rng.random_range(0.0..1e-3));
+                    t
+                };
+                let (a, b) = (model(), model());
+                let (nza, ta) = a.rows();
+                let (nzb, tb) = b.rows();
+                // SAFETY: AVX2 is present (checked above).
+                let (p1, p2) = (a.product_body(&nza, ta, &b, &nzb, tb), unsafe {
+                    a.product_avx2(&nza, ta, &b, &nzb, tb)
+                });
+                assert_eq!(bits(&p1.c), bits(&p2.c), "product, case {case}");
+                for range in [false, true] {
+                    let rows = 0..nm(d);
+                    let s1 = a.scan_rows_body(rows.clone(), range);
+                    // SAFETY: as above.
+                    let s2 = unsafe { a.scan_rows_avx2(rows, range) };
+                    assert_eq!(bits(&s1.0), bits(&s2.0), "scan degrees, case {case}");
+                    assert_eq!(bits(&s1.1), bits(&s2.1), "scan τ, case {case}");
+                    assert_eq!(s1.2, s2.2, "scan rows, case {case}");
+                    assert_eq!(
+                        (s1.3.lo.to_bits(), s1.3.hi.to_bits()),
+                        (s2.3.lo.to_bits(), s2.3.hi.to_bits()),
+                        "scan range, case {case}"
+                    );
+                }
+                // SAFETY: as above.
+                assert_eq!(
+                    abs_sum_body(&a.c).to_bits(),
+                    unsafe { abs_sum_avx2(&a.c) }.to_bits()
+                );
+                let s = rng.random_range(-3.0..3.0);
+                let (mut x1, mut x2) = (a.c, a.c);
+                scale_body(&mut x1, s);
+                // SAFETY: as above.
+                unsafe { scale_avx2(&mut x2, s) };
+                assert_eq!(bits(&x1), bits(&x2), "scale, case {case}");
+                for sign in [1.0, -1.0] {
+                    let (mut y1, mut y2) = (a.c, a.c);
+                    axpy_body(&mut y1, &b.c, sign);
+                    // SAFETY: as above.
+                    unsafe { axpy_avx2(&mut y2, &b.c, sign) };
+                    assert_eq!(bits(&y1), bits(&y2), "axpy, case {case}");
+                }
+            }
+        }
+    }
 
     /// A model stored without `τ` (`folded`) is the folded model in
     /// `τ`'s storage, bit for bit, and so are their products, quotients
