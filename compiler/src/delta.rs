@@ -157,6 +157,7 @@ impl Delta {
     /// at its start, for the piece that is `hs`'s mirrored by the signs
     /// `s` (module doc). `None` if some bound fails (the flight cannot take
     /// the opening past the step's start).
+    #[inline]
     pub(crate) fn step(
         &self,
         prob: &FlightProblem,
@@ -461,6 +462,7 @@ fn forcing_of(p: &Params, rec: &FlowRecord) -> Option<AffM> {
 
 /// `S_l A S_r` for the diagonal sign matrices `S_l`, `S_r` (exact: signs
 /// flipped; the radii stay).
+#[inline]
 fn mirrored_affm(a: &AffM, sl: &[f64; 9], sr: &[f64; 9]) -> AffM {
     let flip = |m: &M9| M9::from_fn(|i, j| m[(i, j)] * (sl[i] * sr[j]));
     AffM {

@@ -439,6 +439,21 @@ impl Opening {
     /// The flight's difference from the hover along piece `i`, up to mark
     /// `upto` or as far as its bounds hold, and the flight's tube there.
     fn delta_run(&self, prob: &FlightProblem, i: usize, upto: usize) -> DeltaRun {
+        crate::simd::dispatch!(
+            self.delta_run_body(prob, i, upto),
+            self.delta_run_avx2(prob, i, upto)
+        )
+    }
+
+    /// (The difference's steps are 9×9 products and sums: `crate::simd`.)
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn delta_run_avx2(&self, prob: &FlightProblem, i: usize, upto: usize) -> DeltaRun {
+        self.delta_run_body(prob, i, upto)
+    }
+
+    #[inline(always)]
+    fn delta_run_body(&self, prob: &FlightProblem, i: usize, upto: usize) -> DeltaRun {
         let pc = &self.pieces[i];
         let mut out = DeltaRun {
             rel: Vec::new(),
