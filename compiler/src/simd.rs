@@ -16,7 +16,8 @@
 //! target-feature=+avx2` takes 12% less CPU (4.49 → 3.94 s); these
 //! copies of the products' and scans' loops, the coefficient sums and
 //! scalings and the error generators' propagation take 6.5% less (4.20
-//! s). The rest of that gain is spread thin (copies the compiler inlines
+//! s), and the flights' difference from the hover (`opening::delta_run`)
+//! another 3%. The rest of that gain is spread thin (copies the compiler inlines
 //! with wider moves, nalgebra's products elsewhere); a kernel is worth a
 //! copy here only where its loops are a few percent of the build.
 
