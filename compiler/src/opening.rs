@@ -448,7 +448,7 @@ impl Opening {
     /// (The difference's steps are 9×9 products and sums: `crate::simd`.)
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    fn delta_run_avx2(&self, prob: &FlightProblem, i: usize, upto: usize) -> DeltaRun {
+    unsafe fn delta_run_avx2(&self, prob: &FlightProblem, i: usize, upto: usize) -> DeltaRun {
         self.delta_run_body(prob, i, upto)
     }
 

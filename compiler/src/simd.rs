@@ -29,8 +29,10 @@ pub(crate) fn avx2() -> bool {
 }
 
 /// `dispatch!(body(args…), body_avx2(args…))`: the second where the CPU
-/// has AVX2, else the first. `body_avx2` is `body` inlined into a
-/// function with `#[target_feature(enable = "avx2")]`.
+/// has AVX2, else the first. `body_avx2` is `body` inlined into an
+/// `unsafe fn` with `#[target_feature(enable = "avx2")]` (unsafe: the
+/// crate's `rust-version` predates safe functions with target features;
+/// its one obligation is the CPU check made here).
 macro_rules! dispatch {
     ($plain:expr, $avx2:expr) => {{
         #[cfg(target_arch = "x86_64")]
@@ -38,7 +40,6 @@ macro_rules! dispatch {
             if $crate::simd::avx2() {
                 // SAFETY: the CPU has AVX2 (checked just above), all that
                 // the function's `target_feature` asks.
-                #[allow(unused_unsafe)]
                 return unsafe { $avx2 };
             }
         }

@@ -204,7 +204,7 @@ pub fn propagate(gens: &[AGen], m: &AffM) -> (Vec<AGen>, [f64; 9]) {
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn propagate_avx2(gens: &[AGen], m: &AffM) -> (Vec<AGen>, [f64; 9]) {
+unsafe fn propagate_avx2(gens: &[AGen], m: &AffM) -> (Vec<AGen>, [f64; 9]) {
     propagate_body(gens, m)
 }
 

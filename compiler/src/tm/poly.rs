@@ -243,7 +243,7 @@ fn abs_sum(xs: &[f64]) -> f64 {
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn abs_sum_avx2(xs: &[f64]) -> f64 {
+unsafe fn abs_sum_avx2(xs: &[f64]) -> f64 {
     abs_sum_body(xs)
 }
 
@@ -272,7 +272,7 @@ fn scale_body(xs: &mut [f64], s: f64) {
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn scale_avx2(xs: &mut [f64], s: f64) {
+unsafe fn scale_avx2(xs: &mut [f64], s: f64) {
     scale_body(xs, s)
 }
 
@@ -286,7 +286,7 @@ fn axpy_body(xs: &mut [f64], ys: &[f64], a: f64) {
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn axpy_avx2(xs: &mut [f64], ys: &[f64], a: f64) {
+unsafe fn axpy_avx2(xs: &mut [f64], ys: &[f64], a: f64) {
     axpy_body(xs, ys, a)
 }
 
@@ -563,7 +563,7 @@ impl<const N: usize, const T: usize> TmN<N, T> {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    fn scan_rows_avx2(&self, rows: core::ops::Range<usize>, range: bool) -> Scan {
+    unsafe fn scan_rows_avx2(&self, rows: core::ops::Range<usize>, range: bool) -> Scan {
         self.scan_rows_body(rows, range)
     }
 
@@ -993,7 +993,7 @@ impl<const N: usize, const T: usize> TmN<N, T> {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    fn product_avx2(
+    unsafe fn product_avx2(
         &self,
         nza: &[bool; NM],
         a_tau: bool,
