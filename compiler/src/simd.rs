@@ -7,9 +7,11 @@
 //! neither reorders floating-point operations nor contracts `a * b + c`
 //! into a fused multiply-add (FMA is not enabled), so the wider registers
 //! only do the same operations, in the same order, on more lanes at a
-//! time. Tested: `tests::kernels_are_the_same_bits_with_and_without_avx2`
-//! on random models, and the digests of all 16 tubes of the 4×4 build at
-//! MODEL.md's guard, equal with and without.
+//! time. Tested: `tm::poly::tests::kernels_are_the_same_bits_with_and_without_avx2`
+//! and `tm::affine::tests::propagate_is_the_same_bits_with_and_without_avx2`
+//! on random inputs; and the digests of all 16 tubes of the 4×4 build at
+//! MODEL.md's guard are those of the build before these copies, and of
+//! the whole crate built with `+avx2`.
 //!
 //! Measured (4×4 at MODEL.md's guard, `tm_split … all`, one flight at a
 //! time, 3 alternating runs each): the whole crate compiled with `-C
