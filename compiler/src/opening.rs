@@ -436,20 +436,12 @@ impl Opening {
         out
     }
 
-    /// The flight's difference from the hover along piece `i`, up to mark
-    /// `upto` or as far as its bounds hold, and the flight's tube there.
-    fn delta_run(&self, prob: &FlightProblem, i: usize, upto: usize) -> DeltaRun {
-        crate::simd::dispatch!(
-            self.delta_run_body(prob, i, upto),
-            self.delta_run_avx2(prob, i, upto)
-        )
-    }
-
-    /// (The difference's steps are 9×9 products and sums: `crate::simd`.)
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn delta_run_avx2(&self, prob: &FlightProblem, i: usize, upto: usize) -> DeltaRun {
-        self.delta_run_body(prob, i, upto)
+    crate::simd::kernel! {
+        /// The flight's difference from the hover along piece `i`, up to
+        /// mark `upto` or as far as its bounds hold, and the flight's tube
+        /// there. (Its steps are 9×9 products and sums: `crate::simd`.)
+        fn delta_run(&self, prob: &FlightProblem, i: usize, upto: usize) -> DeltaRun
+            => delta_run_avx2, delta_run_body;
     }
 
     #[inline(always)]

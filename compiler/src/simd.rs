@@ -3,7 +3,7 @@
 //! on any crate), and the tubes stay the same bits on every CPU.
 //!
 //! Why the bits cannot change: a kernel's AVX2 copy is the same Rust code
-//! compiled with AVX2 enabled ([`dispatch!`]). Without fast-math, LLVM
+//! compiled with AVX2 enabled ([`kernel!`]). Without fast-math, LLVM
 //! neither reorders floating-point operations nor contracts `a * b + c`
 //! into a fused multiply-add (FMA is not enabled), so the wider registers
 //! only do the same operations, in the same order, on more lanes at a
@@ -30,13 +30,40 @@ pub(crate) fn avx2() -> bool {
     std::arch::is_x86_feature_detected!("avx2")
 }
 
-/// `dispatch!(body(args…), body_avx2(args…))`: the second where the CPU
-/// has AVX2, else the first. `body_avx2` is `body` inlined into an
-/// `unsafe fn` with `#[target_feature(enable = "avx2")]` (unsafe: the
-/// crate's `rust-version` predates safe functions with target features;
-/// its one obligation is the CPU check made here).
-macro_rules! dispatch {
-    ($plain:expr, $avx2:expr) => {{
+/// `kernel! { fn name(args…) -> R => name_avx2, name_body; }` (or a
+/// method, with `&self` first): defines `name`, which calls `name_avx2`
+/// where the CPU has AVX2 and `name_body` elsewhere, and `name_avx2`,
+/// `name_body` inlined into an `unsafe fn` with `#[target_feature(enable
+/// = "avx2")]`. `name_body` is the caller's, `#[inline(always)]`, so that
+/// both copies are compiled from it. (Unsafe: the crate's `rust-version`
+/// predates safe functions with target features; the one obligation is
+/// the CPU check `name` makes.)
+macro_rules! kernel {
+    ($(#[$m:meta])* $vis:vis fn $name:ident(&self $(, $a:ident: $t:ty)* $(,)?) $(-> $r:ty)?
+        => $avx:ident, $body:ident;) => {
+        $(#[$m])*
+        $vis fn $name(&self $(, $a: $t)*) $(-> $r)? {
+            $crate::simd::kernel!(@pick self.$body($($a),*), self.$avx($($a),*))
+        }
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2")]
+        unsafe fn $avx(&self $(, $a: $t)*) $(-> $r)? {
+            self.$body($($a),*)
+        }
+    };
+    ($(#[$m:meta])* $vis:vis fn $name:ident($($a:ident: $t:ty),* $(,)?) $(-> $r:ty)?
+        => $avx:ident, $body:ident;) => {
+        $(#[$m])*
+        $vis fn $name($($a: $t),*) $(-> $r)? {
+            $crate::simd::kernel!(@pick $body($($a),*), $avx($($a),*))
+        }
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2")]
+        unsafe fn $avx($($a: $t),*) $(-> $r)? {
+            $body($($a),*)
+        }
+    };
+    (@pick $plain:expr, $avx2:expr) => {{
         #[cfg(target_arch = "x86_64")]
         {
             if $crate::simd::avx2() {
@@ -48,4 +75,4 @@ macro_rules! dispatch {
         $plain
     }};
 }
-pub(crate) use dispatch;
+pub(crate) use kernel;

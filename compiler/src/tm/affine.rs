@@ -197,15 +197,10 @@ pub fn hull(gens: &[AGen]) -> [f64; 9] {
     b.map(|x| x * (1.0 + ERR * (10.0 + n)) + TINY)
 }
 
-/// `M(ξ) z` for every generator, plus the boxed residual (half-widths).
-pub fn propagate(gens: &[AGen], m: &AffM) -> (Vec<AGen>, [f64; 9]) {
-    crate::simd::dispatch!(propagate_body(gens, m), propagate_avx2(gens, m))
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn propagate_avx2(gens: &[AGen], m: &AffM) -> (Vec<AGen>, [f64; 9]) {
-    propagate_body(gens, m)
+crate::simd::kernel! {
+    /// `M(ξ) z` for every generator, plus the boxed residual (half-widths).
+    pub fn propagate(gens: &[AGen], m: &AffM) -> (Vec<AGen>, [f64; 9])
+        => propagate_avx2, propagate_body;
 }
 
 #[inline(always)]

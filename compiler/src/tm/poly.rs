@@ -232,19 +232,13 @@ fn up(x: f64) -> f64 {
     x.next_up()
 }
 
-/// `Σ |x|` in eight interleaved partial sums (one chain of dependent
-/// additions would cost a cycle count of four per coefficient; these
-/// vectorise). Any order of summing `n` non-negative terms has relative
-/// error ≤ γ_{n−1} (Higham, Thm 3.5): the bounds built on it allow for that.
-#[inline]
-fn abs_sum(xs: &[f64]) -> f64 {
-    crate::simd::dispatch!(abs_sum_body(xs), abs_sum_avx2(xs))
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn abs_sum_avx2(xs: &[f64]) -> f64 {
-    abs_sum_body(xs)
+crate::simd::kernel! {
+    /// `Σ |x|` in eight interleaved partial sums (one chain of dependent
+    /// additions would cost a cycle count of four per coefficient; these
+    /// vectorise). Any order of summing `n` non-negative terms has relative
+    /// error ≤ γ_{n−1} (Higham, Thm 3.5): the bounds built on it allow for that.
+    #[inline]
+    fn abs_sum(xs: &[f64]) -> f64 => abs_sum_avx2, abs_sum_body;
 }
 
 #[inline(always)]
@@ -262,7 +256,12 @@ fn abs_sum_body(xs: &[f64]) -> f64 {
     lanes.iter().sum()
 }
 
-/// `x *= s` for every coefficient.
+crate::simd::kernel! {
+    /// `x *= s` for every coefficient.
+    #[inline]
+    fn scale(xs: &mut [f64], s: f64) => scale_avx2, scale_body;
+}
+
 #[inline(always)]
 fn scale_body(xs: &mut [f64], s: f64) {
     for x in xs.iter_mut() {
@@ -270,24 +269,17 @@ fn scale_body(xs: &mut [f64], s: f64) {
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn scale_avx2(xs: &mut [f64], s: f64) {
-    scale_body(xs, s)
+crate::simd::kernel! {
+    /// `x += a · y` coefficient by coefficient (`a` = ±1: exact products).
+    #[inline]
+    fn axpy(xs: &mut [f64], ys: &[f64], a: f64) => axpy_avx2, axpy_body;
 }
 
-/// `x += a · y` coefficient by coefficient (`a` = ±1: exact products).
 #[inline(always)]
 fn axpy_body(xs: &mut [f64], ys: &[f64], a: f64) {
     for (x, y) in xs.iter_mut().zip(ys) {
         *x += a * y;
     }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn axpy_avx2(xs: &mut [f64], ys: &[f64], a: f64) {
-    axpy_body(xs, ys, a)
 }
 
 /// A Taylor model: coefficients `c[m * (KT+1) + k]` of `ξ^m τ^k` and an
@@ -552,19 +544,11 @@ impl<const N: usize, const T: usize> TmN<N, T> {
         self.scan_rows(0..nm(self.d), range)
     }
 
-    /// [`Self::scan`] of the monomial rows `rows` alone (the others as if
-    /// zero).
-    fn scan_rows(&self, rows: core::ops::Range<usize>, range: bool) -> Scan {
-        crate::simd::dispatch!(
-            self.scan_rows_body(rows, range),
-            self.scan_rows_avx2(rows, range)
-        )
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn scan_rows_avx2(&self, rows: core::ops::Range<usize>, range: bool) -> Scan {
-        self.scan_rows_body(rows, range)
+    crate::simd::kernel! {
+        /// [`Self::scan`] of the monomial rows `rows` alone (the others as if
+        /// zero).
+        fn scan_rows(&self, rows: core::ops::Range<usize>, range: bool) -> Scan
+            => scan_rows_avx2, scan_rows_body;
     }
 
     #[inline(always)]
@@ -722,14 +706,14 @@ impl<const N: usize, const T: usize> TmN<N, T> {
     #[inline]
     fn scale_coefs(&mut self, s: f64) {
         let xs = &mut self.c[..nm(self.d) * T];
-        crate::simd::dispatch!(scale_body(xs, s), scale_avx2(xs, s))
+        scale(xs, s)
     }
     #[inline]
     fn add_coefs(&mut self, o: &Self, sign: f64) {
         // (`x + (−1)·y` is `x − y` exactly: negation is exact.)
         let n = nm(self.d) * T;
         let (xs, ys) = (&mut self.c[..n], &o.c[..n]);
-        crate::simd::dispatch!(axpy_body(xs, ys, sign), axpy_avx2(xs, ys, sign))
+        axpy(xs, ys, sign)
     }
 
     /// Adds an interval to the remainder.
@@ -974,34 +958,12 @@ impl<const N: usize, const T: usize> TmN<N, T> {
 }
 
 impl<const N: usize, const T: usize> TmN<N, T> {
-    /// The polynomial part of the product of two models of the same order
-    /// (remainder zero), given which rows of each are not all zero and
-    /// whether each has a power of `τ`.
-    fn product(
-        &self,
-        nza: &[bool; NM],
-        a_tau: bool,
-        o: &Self,
-        nzb: &[bool; NM],
-        b_tau: bool,
-    ) -> Self {
-        crate::simd::dispatch!(
-            self.product_body(nza, a_tau, o, nzb, b_tau),
-            self.product_avx2(nza, a_tau, o, nzb, b_tau)
-        )
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn product_avx2(
-        &self,
-        nza: &[bool; NM],
-        a_tau: bool,
-        o: &Self,
-        nzb: &[bool; NM],
-        b_tau: bool,
-    ) -> Self {
-        self.product_body(nza, a_tau, o, nzb, b_tau)
+    crate::simd::kernel! {
+        /// The polynomial part of the product of two models of the same order
+        /// (remainder zero), given which rows of each are not all zero and
+        /// whether each has a power of `τ`.
+        fn product(&self, nza: &[bool; NM], a_tau: bool, o: &Self, nzb: &[bool; NM], b_tau: bool)
+            -> Self => product_avx2, product_body;
     }
 
     #[inline(always)]
