@@ -15,7 +15,7 @@
 //! engine works on the deviation `e = x - x_ref(t)`, whose dynamics have the
 //! equilibrium `e = 0` ([`deviation_field`]).
 
-use crate::scalar::Scalar;
+use crate::scalar::{Scalar, Shared};
 
 /// Gravity (m/s²), MODEL.md.
 pub const G: f64 = 9.81;
@@ -188,15 +188,16 @@ pub fn reference(p: &Params, leg: &Leg, t: f64) -> RefPoint<f64> {
 
 /// Sines and cosines of the attitude, computed once and shared by the
 /// controller and the plant (the reach engine evaluates them on dual
-/// intervals, where each costs a full gradient).
-#[derive(Clone, Copy, Debug)]
-pub struct Trig<S> {
-    pub sphi: S,
-    pub cphi: S,
-    pub sth: S,
-    pub cth: S,
-    pub spsi: S,
-    pub cpsi: S,
+/// intervals, where each costs a full gradient). Each is a factor of
+/// several products, so each is [`Shared`]: a Taylor model is scanned
+/// once for all of them.
+pub struct Trig<S: Scalar> {
+    pub sphi: Shared<S>,
+    pub cphi: Shared<S>,
+    pub sth: Shared<S>,
+    pub cth: Shared<S>,
+    pub spsi: Shared<S>,
+    pub cpsi: Shared<S>,
 }
 
 impl<S: Scalar> Trig<S> {
@@ -205,12 +206,12 @@ impl<S: Scalar> Trig<S> {
         let (sth, cth) = att[1].sin_cos();
         let (spsi, cpsi) = att[2].sin_cos();
         Trig {
-            sphi,
-            cphi,
-            sth,
-            cth,
-            spsi,
-            cpsi,
+            sphi: Shared::new(sphi),
+            cphi: Shared::new(cphi),
+            sth: Shared::new(sth),
+            cth: Shared::new(cth),
+            spsi: Shared::new(spsi),
+            cpsi: Shared::new(cpsi),
         }
     }
 }
@@ -226,20 +227,20 @@ pub fn controller<S: Scalar>(
     e_v: &[S; 3],
     att: &[S; 3],
     tr: &Trig<S>,
-) -> (S, [S; 3], [S; 3]) {
+) -> (S, [S; 3], [Shared<S>; 3]) {
     // Products cost most on Taylor models (the reach engine evaluates this
-    // on them three ways per step): each is written once, and operands
-    // used again are passed by reference (`Scalar`).
-    let cphi_sth = tr.cphi * &tr.sth;
+    // on them three ways per step): each is written once, and the factors
+    // of several products are `Shared` (scanned once, never copied).
+    let cphi_sth = Shared::new(tr.cphi.mul(&tr.sth));
     let b3 = [
-        cphi_sth * &tr.cpsi + tr.sphi * &tr.spsi,
-        cphi_sth * &tr.spsi - tr.sphi * &tr.cpsi,
-        tr.cphi * &tr.cth,
+        Shared::new(cphi_sth.mul(&tr.cpsi) + tr.sphi.mul(&tr.spsi)),
+        Shared::new(cphi_sth.mul(&tr.spsi) - tr.sphi.mul(&tr.cpsi)),
+        Shared::new(tr.cphi.mul(&tr.cth)),
     ];
     // MODEL.md's `kp_z <b3, e_r> + kd_z <b3, e_v>` as one inner product
     // (it is linear in its second argument).
     let e_z: [S; 3] = core::array::from_fn(|i| e_r[i].scale(p.kp_z) + e_v[i].scale(p.kd_z));
-    let dot = b3[0] * &e_z[0] + b3[1] * &e_z[1] + b3[2] * &e_z[2];
+    let dot = b3[0].mul_by(&e_z[0]) + b3[1].mul_by(&e_z[1]) + b3[2].mul_by(&e_z[2]);
     let gamma = rf.gamma_ff + dot.scale(p.mass);
     let g = S::cst(G);
     let phi_c = rf.phi_d - (e_r[1].scale(p.kp_xy) + e_v[1].scale(p.kd_xy)) / &g;
@@ -257,22 +258,24 @@ pub fn plant<S: Scalar>(
     p: &Params,
     tr: &Trig<S>,
     gamma: &S,
-    omega: &[S; 3],
-    b3: &[S; 3],
+    omega: [S; 3],
+    b3: &[Shared<S>; 3],
 ) -> ([S; 3], [S; 3]) {
-    let g_over_m = *gamma / S::cst(p.mass);
+    let g_over_m = Shared::new(*gamma / S::cst(p.mass));
     let acc = [
-        g_over_m * &b3[0],
-        g_over_m * &b3[1],
-        g_over_m * &b3[2] - S::cst(G),
+        g_over_m.mul(&b3[0]),
+        g_over_m.mul(&b3[1]),
+        g_over_m.mul(&b3[2]) - S::cst(G),
     ];
     // `W omega` with its common factor: rows 1 and 3 of `W` are `tan theta`
     // and `1 / cos theta` times `[0, sin phi, cos phi]`, so one quotient
     // serves both (and no `tan theta` is formed).
-    let w = (tr.sphi * &omega[1] + tr.cphi * &omega[2]) / &tr.cth;
+    let [omega0, omega1, omega2] = omega;
+    let (omega1, omega2) = (Shared::new(omega1), Shared::new(omega2));
+    let w = (tr.sphi.mul(&omega1) + tr.cphi.mul(&omega2)) / tr.cth.v();
     let rates = [
-        omega[0] + tr.sth * &w,
-        tr.cphi * &omega[1] - tr.sphi * &omega[2],
+        omega0 + tr.sth.mul_by(&w),
+        tr.cphi.mul(&omega1) - tr.sphi.mul(&omega2),
         w,
     ];
     (acc, rates)
@@ -285,7 +288,7 @@ pub fn closed_loop<S: Scalar>(p: &Params, rf: &RefPoint<S>, x: &[S; 9]) -> [S; 9
     let att = [x[6], x[7], x[8]];
     let tr = Trig::of(&att);
     let (gamma, omega, b3) = controller(p, rf, &e_r, &e_v, &att, &tr);
-    let (acc, rates) = plant(p, &tr, &gamma, &omega, &b3);
+    let (acc, rates) = plant(p, &tr, &gamma, omega, &b3);
     [
         x[3], x[4], x[5], acc[0], acc[1], acc[2], rates[0], rates[1], rates[2],
     ]
@@ -300,7 +303,7 @@ pub fn deviation_field<S: Scalar>(p: &Params, rf: &RefPoint<S>, e: &[S; 9]) -> [
     let att = [rf.phi_d + &e[6], rf.theta_d + &e[7], e[8]];
     let tr = Trig::of(&att);
     let (gamma, omega, b3) = controller(p, rf, &e_r, &e_v, &att, &tr);
-    let (acc, rates) = plant(p, &tr, &gamma, &omega, &b3);
+    let (acc, rates) = plant(p, &tr, &gamma, omega, &b3);
     let [a0, a1, a2] = acc;
     let [r0, r1, r2] = rates;
     [

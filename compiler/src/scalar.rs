@@ -90,9 +90,60 @@ pub trait Scalar:
             }
         })
     }
+    /// What a product needs to know of an operand besides its value (a
+    /// Taylor model's scan: which rows are non-zero, norms per degree,
+    /// range), for a factor of several products: computed once by
+    /// [`Scalar::prep`] and handed to [`Scalar::mul_prepped`] (see
+    /// [`Shared`]). Nothing for `f64` and intervals.
+    type Prep;
+    /// `self`'s [`Scalar::Prep`].
+    fn prep(&self) -> Self::Prep;
+    /// `self * o`, bit for bit, given `pa = self.prep()` and `po =
+    /// o.prep()`; both operands by reference, so neither is copied.
+    fn mul_prepped(&self, pa: &Self::Prep, o: &Self, po: &Self::Prep) -> Self;
+}
+
+/// A value and its [`Scalar::Prep`], for a factor the model multiplies
+/// by several times (the attitude's sines and cosines, `b3`, the rates'
+/// inputs): a Taylor model is scanned once for all its products instead
+/// of once per product, and no product copies it. The fields are private
+/// and set once, so the preparation always belongs to the value.
+pub struct Shared<S: Scalar> {
+    v: S,
+    p: S::Prep,
+}
+
+impl<S: Scalar> Shared<S> {
+    #[inline]
+    pub fn new(v: S) -> Self {
+        let p = v.prep();
+        Shared { v, p }
+    }
+    /// The value.
+    #[inline]
+    pub fn v(&self) -> &S {
+        &self.v
+    }
+    /// `self * o`, bit for bit.
+    #[inline]
+    pub fn mul(&self, o: &Shared<S>) -> S {
+        self.v.mul_prepped(&self.p, &o.v, &o.p)
+    }
+    /// `self * o` for an `o` used once, bit for bit.
+    #[inline]
+    pub fn mul_by(&self, o: &S) -> S {
+        self.v.mul_prepped(&self.p, o, &o.prep())
+    }
 }
 
 impl Scalar for f64 {
+    type Prep = ();
+    #[inline]
+    fn prep(&self) {}
+    #[inline]
+    fn mul_prepped(&self, _: &(), o: &f64, _: &()) -> f64 {
+        *self * *o
+    }
     #[inline]
     fn cst(x: f64) -> f64 {
         x
@@ -116,6 +167,13 @@ impl Scalar for f64 {
 }
 
 impl Scalar for Iv {
+    type Prep = ();
+    #[inline]
+    fn prep(&self) {}
+    #[inline]
+    fn mul_prepped(&self, _: &(), o: &Iv, _: &()) -> Iv {
+        *self * *o
+    }
     #[inline]
     fn cst(x: f64) -> Iv {
         Iv::point(x)
@@ -318,7 +376,59 @@ macro_rules! dual_by_value {
 }
 dual_by_value!(Add add, Sub sub, Mul mul, Div div);
 
+/// A [`Dual`]'s [`Scalar::Prep`]: its value's and each partial's that
+/// may be non-zero.
+pub struct DualPrep<S: Scalar> {
+    v: S::Prep,
+    d: [Option<S::Prep>; NDUAL],
+}
+
 impl<S: Scalar> Scalar for Dual<S> {
+    type Prep = DualPrep<S>;
+    #[inline]
+    fn prep(&self) -> DualPrep<S> {
+        DualPrep {
+            v: self.v.prep(),
+            d: core::array::from_fn(|j| has(self.nz, j).then(|| self.d[j].prep())),
+        }
+    }
+    /// [`Dual`]'s product, term for term in the same order, each term by
+    /// `S::mul_prepped` (which is `S`'s product bit for bit, as are
+    /// `mul_right_all` and `mul_left_all`).
+    #[inline]
+    fn mul_prepped(&self, pa: &DualPrep<S>, o: &Self, po: &DualPrep<S>) -> Self {
+        // A partial not prepared (never, for preps of these values) is
+        // multiplied plainly: the same product.
+        let term = |x: &S, px: Option<&S::Prep>, y: &S, py: &S::Prep| match px {
+            Some(px) => x.mul_prepped(px, y, py),
+            None => *x * *y,
+        };
+        let term_r = |x: &S, px: &S::Prep, y: &S, py: Option<&S::Prep>| match py {
+            Some(py) => x.mul_prepped(px, y, py),
+            None => *x * *y,
+        };
+        let mut d: [S; NDUAL] = core::array::from_fn(|j| {
+            if has(self.nz, j) {
+                term(&self.d[j], pa.d[j].as_ref(), &o.v, &po.v)
+            } else {
+                self.d[j]
+            }
+        });
+        if o.nz != 0 {
+            for j in 0..NDUAL {
+                if !has(o.nz, j) {
+                    continue;
+                }
+                let vy = term_r(&self.v, &pa.v, &o.d[j], po.d[j].as_ref());
+                d[j] = if has(self.nz, j) { d[j] + &vy } else { vy };
+            }
+        }
+        Dual {
+            v: self.v.mul_prepped(&pa.v, &o.v, &po.v),
+            d,
+            nz: self.nz | o.nz,
+        }
+    }
     #[inline]
     fn cst(x: f64) -> Self {
         Dual::konst(S::cst(x))

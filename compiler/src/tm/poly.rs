@@ -1063,6 +1063,20 @@ impl<const N: usize, const T: usize> Div<&TmN<N, T>> for TmN<N, T> {
 impl<const N: usize, const T: usize> Scalar for TmN<N, T> {
     /// `a / b` is `a * b.recip()` for a non-constant `b`.
     const DIV_BY_RECIP: bool = true;
+    /// The scan with the range: a product needs the range of a factor
+    /// whose partner's remainder is not zero, and the rest of the scan
+    /// does not depend on whether the range was asked for.
+    type Prep = Scan;
+    fn prep(&self) -> Scan {
+        self.scan(true)
+    }
+    /// `self * o` (`Mul`) with the scans given: the same bits.
+    fn mul_prepped(&self, pa: &Scan, o: &Self, po: &Scan) -> Self {
+        if self.d != o.d {
+            return *self * o;
+        }
+        self.mul_scanned(pa, o, po)
+    }
     /// `xs[j] * m` for every `j` in `mask`, with `m` scanned once.
     fn mul_right_all<const K: usize>(xs: &[Self; K], m: &Self, mask: u16) -> [Self; K] {
         let on = |j: usize| mask >> j & 1 == 1;
@@ -1277,6 +1291,18 @@ impl<const N: usize> Div<&Guess<N>> for Guess<N> {
 
 impl<const N: usize> Scalar for Guess<N> {
     const DIV_BY_RECIP: bool = true;
+    /// Which rows are non-zero, and whether some coefficient has `τ`.
+    type Prep = ([bool; NM], bool);
+    fn prep(&self) -> Self::Prep {
+        self.0.rows()
+    }
+    /// `self * o` (`Mul`) with the rows given: the same bits.
+    fn mul_prepped(&self, pa: &Self::Prep, o: &Self, po: &Self::Prep) -> Self {
+        if self.0.d != o.0.d {
+            return *self * o;
+        }
+        Guess(self.0.product(&pa.0, pa.1, &o.0, &po.0, po.1))
+    }
     fn cst(x: f64) -> Self {
         Guess(TmN::constant(x))
     }
@@ -1312,6 +1338,76 @@ impl<const N: usize> Scalar for Guess<N> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Products through `scalar::Shared` (scanned once, by reference) are
+    /// the plain products bit for bit: Taylor models of every order, equal
+    /// and mixed, with and without remainders and `τ`; their polynomial
+    /// parts (`Guess`); and `Dual`s of them with random sparsity, the
+    /// Jacobian's form. The tubes' bits rest on it.
+    #[test]
+    fn prepared_products_are_the_plain_products_bit_for_bit() {
+        use crate::scalar::{Dual, Shared, NDUAL};
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(17);
+        fn bits<const M: usize>(t: &TmN<M>) -> (Vec<u64>, u64, u64, u8) {
+            let c = t.c.iter().map(|v| v.to_bits()).collect();
+            (c, t.r.lo.to_bits(), t.r.hi.to_bits(), t.d)
+        }
+        fn model<const M: usize>(rng: &mut impl Rng, d: u8, rem: bool) -> TmN<M> {
+            let mut t = TmN::<M>::zero();
+            t.d = d.min(TmN::<M>::max_order());
+            let tau = rng.random_bool(0.7);
+            for m in 0..nm(t.d) {
+                if rng.random_bool(0.3) {
+                    continue;
+                }
+                for k in 0..=KT {
+                    if k == 0 || tau {
+                        t.c[at::<{ KT + 1 }>(m, k)] = rng.random_range(-2.0..2.0);
+                    }
+                }
+            }
+            if rem {
+                t.r = Iv::new(-rng.random_range(0.0..1e-3), rng.random_range(0.0..1e-3));
+            }
+            t
+        }
+        for case in 0..120 {
+            let (da, db) = ((case % 4) as u8, ((case / 4) % 4) as u8);
+            let (ra, rb) = (case % 3 != 0, case % 5 != 0);
+            let a: Tm = model(&mut rng, da, ra);
+            let b: Tm = model(&mut rng, db, rb);
+            let (sa, sb) = (Shared::new(a), Shared::new(b));
+            let plain = a * &b;
+            assert_eq!(bits(&sa.mul(&sb)), bits(&plain), "Tm, case {case}");
+            assert_eq!(bits(&sa.mul_by(&b)), bits(&plain), "Tm by, case {case}");
+            let (ga, gb) = (Guess::of(&a), Guess::of(&b));
+            let g = Shared::new(ga).mul(&Shared::new(gb));
+            assert_eq!(bits(&g.0), bits(&(ga * &gb).0), "Guess, case {case}");
+            // Duals of order-2 models, partials present at random.
+            let dual = |rng: &mut rand_chacha::ChaCha8Rng| {
+                let rem = rng.random_bool(0.8);
+                let mut x = Dual::konst(model::<NC2>(rng, 2, rem));
+                for j in 0..NDUAL {
+                    if rng.random_bool(0.5) {
+                        let rem = rng.random_bool(0.8);
+                        x.d[j] = model(rng, 1 + (j % 2) as u8, rem);
+                        x.nz |= 1 << j;
+                    }
+                }
+                x
+            };
+            let (x, y) = (dual(&mut rng), dual(&mut rng));
+            let (p, q) = (Shared::new(x).mul(&Shared::new(y)), x * &y);
+            assert_eq!(p.nz, q.nz, "Dual mask, case {case}");
+            assert_eq!(bits(&p.v), bits(&q.v), "Dual value, case {case}");
+            for j in 0..NDUAL {
+                if q.nz >> j & 1 == 1 {
+                    assert_eq!(bits(&p.d[j]), bits(&q.d[j]), "Dual ∂{j}, case {case}");
+                }
+            }
+        }
+    }
 
     /// The AVX2 copies of the kernels (`crate::simd`) compute the same
     /// bits as the plain ones: dense random models of every order, with
