@@ -539,6 +539,7 @@ fn try_step<const N: usize>(
     prob: &FlightProblem,
     cfg: &TmConfig,
     poly: &[TmN<N>; 9],
+    prange: &[Iv; 9],
     gens: &[AGen],
     hull: &[f64; 9],
     t0: f64,
@@ -556,8 +557,8 @@ fn try_step<const N: usize>(
     // order too, once, not in every operation (constant in ξ: exact).
     let order = order_of(poly) as usize;
     let rf_tm = reference_tm_remembered::<N>(p, &prob.leg, t0, h, order);
-    // Box containing the whole set at t0, for the error propagation.
-    let prange: [Iv; 9] = core::array::from_fn(|i| poly[i].range());
+    // Box containing the whole set at t0, for the error propagation
+    // (`prange`: `poly`'s ranges).
     let b: [f64; 9] = core::array::from_fn(|i| (prange[i].mag() + hull[i]).next_up());
     let rf = reference_over(p, &prob.leg, Iv::new(t0, t1));
     let s = lohner::a_priori(p, &rf, &b, h.next_up()).ok_or(StepFail::Retry)?;
@@ -939,11 +940,26 @@ struct TmEngine<'a, 'o, const N: usize> {
     last: Option<Carry<N>>,
     /// Where to keep the steps' flows, if anywhere.
     rec: Option<Vec<FlowRecord>>,
+    /// `st.poly`'s ranges, once computed for it (by `deviation` at a grid
+    /// point, then again by the next step's error box): cleared whenever
+    /// `st.poly` changes, so they are always its own.
+    prange: Option<[Iv; 9]>,
+}
+
+impl<const N: usize> TmEngine<'_, '_, N> {
+    /// The ranges of `st.poly`, computed once per set.
+    fn prange(&mut self) -> [Iv; 9] {
+        let poly = &self.st.poly;
+        *self
+            .prange
+            .get_or_insert_with(|| core::array::from_fn(|i| poly[i].range()))
+    }
 }
 
 impl<const N: usize> reach::Integrator for TmEngine<'_, '_, N> {
     fn step(&mut self, t0: f64, t1: f64) -> Result<TubeStep, StepFail> {
         let cfg = self.cfg;
+        let prange = self.prange();
         let st = &mut self.st;
         let last = self
             .last
@@ -961,6 +977,7 @@ impl<const N: usize> reach::Integrator for TmEngine<'_, '_, N> {
             self.prob,
             cfg,
             &st.poly,
+            &prange,
             &st.gens,
             &st.hull,
             t0,
@@ -985,13 +1002,16 @@ impl<const N: usize> reach::Integrator for TmEngine<'_, '_, N> {
             w: out.w,
         });
         st.poly = out.poly;
+        self.prange = None;
         st.gens = out.gens;
         affine::reduce(&mut st.gens, cfg.max_generators);
         st.hull = affine::hull(&st.gens);
         Ok(out.step)
     }
     fn deviation(&mut self, t: f64) -> [Iv; 9] {
-        let dbox = self.st.deviation_box();
+        // `TmState::deviation_box`, from the ranges kept for the next step.
+        let prange = self.prange();
+        let dbox: [Iv; 9] = core::array::from_fn(|i| prange[i] + Iv::sym(self.st.hull[i]));
         (self.obs)(t, &dbox, &self.st.hull);
         dbox
     }
@@ -1099,6 +1119,7 @@ pub fn tube_from(
             obs,
             last: None,
             rec: None,
+            prange: None,
         };
         reach::drive(prob, cfg.step, 8, min_end, &mut eng)
     })
@@ -1152,6 +1173,7 @@ fn run_span_kept<const N: usize>(
         obs: &mut |_, _, _| {},
         last,
         rec: keep.then(Vec::new),
+        prange: None,
     };
     let out = reach::drive_span(prob, cfg.step, 8, span, &mut eng);
     eng.st.last = eng.last.map(|c| Arc::new(c.stored()));
