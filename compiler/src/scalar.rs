@@ -65,30 +65,37 @@ pub trait Scalar:
     fn scale(self, c: f64) -> Self {
         self * Self::cst(c)
     }
-    /// `xs[j] * m` for every `j` in `mask` (the others are `xs[j]`): the
-    /// same products one by one, but a Taylor model scans the common
-    /// factor once (a `Dual`'s value against each of its partials).
+    /// `xs[j] = xs[j] * m` for every `j` in `mask`, in place: the same
+    /// products one by one, but a Taylor model scans the common factor
+    /// once (a `Dual`'s value against each of its partials), and a `Dual`'s
+    /// partials are not moved through a returned array.
     #[inline]
-    fn mul_right_all<const K: usize>(xs: &[Self; K], m: &Self, mask: u16) -> [Self; K] {
-        core::array::from_fn(|j| {
+    fn mul_right_all_assign<const K: usize>(xs: &mut [Self; K], m: &Self, mask: u16) {
+        for j in 0..K {
             if mask >> j & 1 == 1 {
-                xs[j] * *m
-            } else {
-                xs[j]
+                xs[j] = xs[j] * *m;
             }
-        })
+        }
     }
-    /// `m * ys[j]` for every `j` in `mask` (the others are `ys[j]`; as
-    /// [`Scalar::mul_right_all`]).
+    /// `acc[j] = acc[j] ± m * ys[j]` (or `±m * ys[j]` where `acc_mask`
+    /// lacks `j`; `−` if `sub`) for every `j` in `mask`, in place: the
+    /// terms of `Dual`'s product and quotient rules, `m` scanned once (as
+    /// [`Scalar::mul_right_all_assign`]).
     #[inline]
-    fn mul_left_all<const K: usize>(m: &Self, ys: &[Self; K], mask: u16) -> [Self; K] {
-        core::array::from_fn(|j| {
+    fn mul_left_all_add<const K: usize>(
+        acc: &mut [Self; K],
+        acc_mask: u16,
+        m: &Self,
+        ys: &[Self; K],
+        mask: u16,
+        sub: bool,
+    ) {
+        for j in 0..K {
             if mask >> j & 1 == 1 {
-                *m * ys[j]
-            } else {
-                ys[j]
+                let t = *m * ys[j];
+                acc[j] = accumulate(acc[j], acc_mask >> j & 1 == 1, t, sub);
             }
-        })
+        }
     }
     /// What a product needs to know of an operand besides its value (a
     /// Taylor model's scan: which rows are non-zero, norms per degree,
@@ -101,6 +108,18 @@ pub trait Scalar:
     /// `self * o`, bit for bit, given `pa = self.prep()` and `po =
     /// o.prep()`; both operands by reference, so neither is copied.
     fn mul_prepped(&self, pa: &Self::Prep, o: &Self, po: &Self::Prep) -> Self;
+}
+
+/// `a ± t`, or `±t` if `a` is absent (`has_a` false): one term of
+/// [`Scalar::mul_left_all_add`].
+#[inline]
+pub(crate) fn accumulate<S: Scalar>(a: S, has_a: bool, t: S, sub: bool) -> S {
+    match (has_a, sub) {
+        (true, false) => a + &t,
+        (true, true) => a - &t,
+        (false, false) => t,
+        (false, true) => -t,
+    }
 }
 
 /// A value and its [`Scalar::Prep`], for a factor the model multiplies
@@ -243,12 +262,10 @@ impl<S: Scalar> Dual<S> {
         }
     }
     #[inline]
-    fn chain(self, v: S, dv: S) -> Self {
-        Dual {
-            v,
-            d: S::mul_right_all(&self.d, &dv, self.nz),
-            nz: self.nz,
-        }
+    fn chain(mut self, v: S, dv: S) -> Self {
+        S::mul_right_all_assign(&mut self.d, &dv, self.nz);
+        self.v = v;
+        self
     }
 }
 
@@ -300,25 +317,16 @@ impl<S: Scalar> Neg for Dual<S> {
 impl<S: Scalar> Mul<&Dual<S>> for Dual<S> {
     type Output = Self;
     #[inline]
-    fn mul(self, o: &Self) -> Self {
+    fn mul(mut self, o: &Self) -> Self {
         // (ab)' = a' b + a b', each term only where its factor's partial
-        // may be non-zero.
-        let mut d = S::mul_right_all(&self.d, &o.v, self.nz);
+        // may be non-zero (in place: the partials are not moved).
+        S::mul_right_all_assign(&mut self.d, &o.v, self.nz);
         if o.nz != 0 {
-            let vy = S::mul_left_all(&self.v, &o.d, o.nz);
-            for j in 0..NDUAL {
-                match (has(self.nz, j), has(o.nz, j)) {
-                    (true, true) => d[j] = d[j] + &vy[j],
-                    (false, true) => d[j] = vy[j],
-                    _ => {}
-                }
-            }
+            S::mul_left_all_add(&mut self.d, self.nz, &self.v, &o.d, o.nz, false);
         }
-        Dual {
-            v: self.v * &o.v,
-            d,
-            nz: self.nz | o.nz,
-        }
+        self.v = self.v * &o.v;
+        self.nz |= o.nz;
+        self
     }
 }
 impl<S: Scalar> Div<&Dual<S>> for Dual<S> {
@@ -337,18 +345,11 @@ impl<S: Scalar> Div<&Dual<S>> for Dual<S> {
             self.v = q;
             return self;
         }
-        let qy = S::mul_left_all(&q, &o.d, o.nz);
-        for j in 0..NDUAL {
-            match (has(self.nz, j), has(o.nz, j)) {
-                (true, true) => self.d[j] = self.d[j] - &qy[j],
-                (false, true) => self.d[j] = -qy[j],
-                _ => {}
-            }
-        }
+        S::mul_left_all_add(&mut self.d, self.nz, &q, &o.d, o.nz, true);
         if S::DIV_BY_RECIP {
             // Here `q` was `self.v * r`: the same `r` for every part.
             let r = o.v.recip();
-            self.d = S::mul_right_all(&self.d, &r, nz);
+            S::mul_right_all_assign(&mut self.d, &r, nz);
         } else {
             for (j, x) in self.d.iter_mut().enumerate() {
                 if has(nz, j) {
@@ -394,7 +395,7 @@ impl<S: Scalar> Scalar for Dual<S> {
     }
     /// [`Dual`]'s product, term for term in the same order, each term by
     /// `S::mul_prepped` (which is `S`'s product bit for bit, as are
-    /// `mul_right_all` and `mul_left_all`).
+    /// `mul_right_all_assign` and `mul_left_all_add`).
     #[inline]
     fn mul_prepped(&self, pa: &DualPrep<S>, o: &Self, po: &DualPrep<S>) -> Self {
         // A partial not prepared (never, for preps of these values) is
@@ -407,27 +408,25 @@ impl<S: Scalar> Scalar for Dual<S> {
             Some(py) => x.mul_prepped(px, y, py),
             None => *x * *y,
         };
-        let mut d: [S; NDUAL] = core::array::from_fn(|j| {
+        // (Written into a copy of `self`: the partials are not moved again.)
+        let mut out = *self;
+        for j in 0..NDUAL {
             if has(self.nz, j) {
-                term(&self.d[j], pa.d[j].as_ref(), &o.v, &po.v)
-            } else {
-                self.d[j]
+                out.d[j] = term(&self.d[j], pa.d[j].as_ref(), &o.v, &po.v);
             }
-        });
+        }
         if o.nz != 0 {
             for j in 0..NDUAL {
                 if !has(o.nz, j) {
                     continue;
                 }
                 let vy = term_r(&self.v, &pa.v, &o.d[j], po.d[j].as_ref());
-                d[j] = if has(self.nz, j) { d[j] + &vy } else { vy };
+                out.d[j] = if has(self.nz, j) { out.d[j] + &vy } else { vy };
             }
         }
-        Dual {
-            v: self.v.mul_prepped(&pa.v, &o.v, &po.v),
-            d,
-            nz: self.nz | o.nz,
-        }
+        out.v = self.v.mul_prepped(&pa.v, &o.v, &po.v);
+        out.nz = self.nz | o.nz;
+        out
     }
     #[inline]
     fn cst(x: f64) -> Self {
@@ -462,10 +461,9 @@ impl<S: Scalar> Scalar for Dual<S> {
     #[inline]
     fn scale(self, c: f64) -> Self {
         let k = S::cst(c);
-        Dual {
-            v: self.v * k,
-            d: S::mul_right_all(&self.d, &k, self.nz),
-            nz: self.nz,
-        }
+        let mut out = self;
+        out.v = out.v * k;
+        S::mul_right_all_assign(&mut out.d, &k, out.nz);
+        out
     }
 }

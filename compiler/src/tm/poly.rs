@@ -1077,43 +1077,52 @@ impl<const N: usize, const T: usize> Scalar for TmN<N, T> {
         }
         self.mul_scanned(pa, o, po)
     }
-    /// `xs[j] * m` for every `j` in `mask`, with `m` scanned once.
-    fn mul_right_all<const K: usize>(xs: &[Self; K], m: &Self, mask: u16) -> [Self; K] {
+    /// [`Scalar::mul_right_all_assign`], with `m` scanned once.
+    fn mul_right_all_assign<const K: usize>(xs: &mut [Self; K], m: &Self, mask: u16) {
         let on = |j: usize| mask >> j & 1 == 1;
         if (0..K).all(|j| !on(j)) {
-            return *xs;
+            return;
         }
         let sm = m.scan((0..K).any(|j| on(j) && !zero_r(xs[j].r)));
-        core::array::from_fn(|j| {
-            let x = &xs[j];
+        for (j, x) in xs.iter_mut().enumerate() {
             if !on(j) {
-                *x
-            } else if x.d != m.d {
+                continue;
+            }
+            *x = if x.d != m.d {
                 *x * *m
             } else {
                 x.mul_scanned(&x.scan(!zero_r(m.r)), m, &sm)
-            }
-        })
+            };
+        }
     }
-
-    /// `m * ys[j]` for every `j` in `mask`, with `m` scanned once.
-    fn mul_left_all<const K: usize>(m: &Self, ys: &[Self; K], mask: u16) -> [Self; K] {
+    /// [`Scalar::mul_left_all_add`], with `m` scanned once.
+    fn mul_left_all_add<const K: usize>(
+        acc: &mut [Self; K],
+        acc_mask: u16,
+        m: &Self,
+        ys: &[Self; K],
+        mask: u16,
+        sub: bool,
+    ) {
         let on = |j: usize| mask >> j & 1 == 1;
         if (0..K).all(|j| !on(j)) {
-            return *ys;
+            return;
         }
         let sm = m.scan((0..K).any(|j| on(j) && !zero_r(ys[j].r)));
-        core::array::from_fn(|j| {
-            let y = &ys[j];
+        for j in 0..K {
             if !on(j) {
-                *y
-            } else if y.d != m.d {
+                continue;
+            }
+            let y = &ys[j];
+            let t = if y.d != m.d {
                 *m * *y
             } else {
                 m.mul_scanned(&sm, y, &y.scan(!zero_r(m.r)))
-            }
-        })
+            };
+            acc[j] = crate::scalar::accumulate(acc[j], acc_mask >> j & 1 == 1, t, sub);
+        }
     }
+
     fn cst(x: f64) -> Self {
         Self::constant(x)
     }
@@ -1404,6 +1413,44 @@ mod tests {
             for j in 0..NDUAL {
                 if q.nz >> j & 1 == 1 {
                     assert_eq!(bits(&p.d[j]), bits(&q.d[j]), "Dual ∂{j}, case {case}");
+                    // The product rule term by term, in plain products.
+                    let (hx, hy) = (x.nz >> j & 1 == 1, y.nz >> j & 1 == 1);
+                    let want = match (hx, hy) {
+                        (true, true) => x.d[j] * &y.v + &(x.v * &y.d[j]),
+                        (true, false) => x.d[j] * &y.v,
+                        _ => x.v * &y.d[j],
+                    };
+                    assert_eq!(bits(&q.d[j]), bits(&want), "Dual rule ∂{j}, case {case}");
+                }
+            }
+            assert_eq!(
+                bits(&q.v),
+                bits(&(x.v * &y.v)),
+                "Dual value rule, case {case}"
+            );
+            // The quotient rule likewise: (a' − (a/b) b') (1/b), for a
+            // divisor whose range excludes 0 (else every term is entire).
+            let yq = Dual {
+                v: y.v.scale(0.002) + &TmN::constant(5.0),
+                ..y
+            };
+            assert!(yq.v.range().lo > 0.0, "case {case}");
+            let r = x / &yq;
+            let qv = x.v / &yq.v;
+            let rb = yq.v.recip();
+            for j in 0..NDUAL {
+                if r.nz >> j & 1 == 1 {
+                    let (hx, hy) = (x.nz >> j & 1 == 1, yq.nz >> j & 1 == 1);
+                    let num = match (hx, hy) {
+                        (true, true) => x.d[j] - &(qv * &yq.d[j]),
+                        (true, false) => x.d[j],
+                        _ => -(qv * &yq.d[j]),
+                    };
+                    assert_eq!(
+                        bits(&r.d[j]),
+                        bits(&(num * &rb)),
+                        "Dual quotient ∂{j}, case {case}"
+                    );
                 }
             }
         }
