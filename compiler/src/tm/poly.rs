@@ -758,10 +758,18 @@ impl<const N: usize, const T: usize> TmN<N, T> {
     /// the compositions of one argument (`sin_cos`).
     fn powers(&self) -> ([Self; DEG], Iv) {
         let (_, d) = self.split_const();
-        let dr = d.range();
+        // `δ` scanned once, for its range and every product (`pw[k - 1] *
+        // δ`, bit for bit: the scan's range is `poly_range`).
+        let sd = d.scan(true);
+        let dr = sd.3 + d.r;
         let mut pw = [d; DEG];
         for k in 1..self.compose_order() {
-            pw[k] = pw[k - 1] * d;
+            let a = &pw[k - 1];
+            pw[k] = if a.d != d.d {
+                *a * &d
+            } else {
+                a.mul_scanned(&a.scan(!zero_r(d.r)), &d, &sd)
+            };
         }
         (pw, dr)
     }
