@@ -754,9 +754,10 @@ impl<const N: usize, const T: usize> TmN<N, T> {
     }
 
     /// `δ = self − x₀` and its powers `δ^k` (`pw[k − 1]`, `k ≤ d`), with
-    /// `range(δ)`: what [`Self::compose_on`] needs of `self`, shared by
-    /// the compositions of one argument (`sin_cos`).
-    fn powers(&self) -> ([Self; DEG], Iv) {
+    /// `range(δ)` and [`Self::lagrange_range`]: what [`Self::compose_on`]
+    /// needs of `self`, shared by the compositions of one argument
+    /// (`sin_cos`).
+    fn powers(&self) -> ([Self; DEG], Iv, Iv) {
         let (_, d) = self.split_const();
         // `δ` scanned once, for its range and every product (`pw[k - 1] *
         // δ`, bit for bit: the scan's range is `poly_range`).
@@ -771,11 +772,15 @@ impl<const N: usize, const T: usize> TmN<N, T> {
                 a.mul_scanned(&a.scan(!zero_r(d.r)), &d, &sd)
             };
         }
-        (pw, dr)
+        (pw, dr, self.lagrange_range())
     }
 
     /// [`Self::compose`] given `self`'s [`Self::powers`].
-    fn compose_on(&self, (pw, dr): &([Self; DEG], Iv), coef: impl Fn(usize, Iv) -> Iv) -> Self {
+    fn compose_on(
+        &self,
+        (pw, dr, lr): &([Self; DEG], Iv, Iv),
+        coef: impl Fn(usize, Iv) -> Iv,
+    ) -> Self {
         let n = self.compose_order();
         let dr = *dr;
         let x0 = Iv::point(self.c[0]);
@@ -791,7 +796,7 @@ impl<const N: usize, const T: usize> TmN<N, T> {
         // f0 + ... : c[0] of the sum is 0 (δ has no constant term, and
         // neither have its powers), so setting it is exact.
         out.c[0] = f0.mid();
-        let rem = coef(n + 1, self.lagrange_range());
+        let rem = coef(n + 1, *lr);
         out.r = out.r + rad_terms + rem * ipow(dr, n + 1);
         out
     }
