@@ -125,7 +125,8 @@ pub(crate) fn accumulate<S: Scalar>(a: S, has_a: bool, t: S, sub: bool) -> S {
 /// A value and its [`Scalar::Prep`], for a factor the model multiplies
 /// by several times (the attitude's sines and cosines, `b3`, the rates'
 /// inputs): a Taylor model is scanned once for all its products instead
-/// of once per product, and no product copies it. The fields are private
+/// of once per product, and a product of equal orders copies neither
+/// operand. The fields are private
 /// and set once, so the preparation always belongs to the value.
 pub struct Shared<S: Scalar> {
     v: S,
@@ -400,19 +401,15 @@ impl<S: Scalar> Scalar for Dual<S> {
     fn mul_prepped(&self, pa: &DualPrep<S>, o: &Self, po: &DualPrep<S>) -> Self {
         // A partial not prepared (never, for preps of these values) is
         // multiplied plainly: the same product.
-        let term = |x: &S, px: Option<&S::Prep>, y: &S, py: &S::Prep| match px {
-            Some(px) => x.mul_prepped(px, y, py),
-            None => *x * *y,
-        };
-        let term_r = |x: &S, px: &S::Prep, y: &S, py: Option<&S::Prep>| match py {
-            Some(py) => x.mul_prepped(px, y, py),
-            None => *x * *y,
+        let term = |x: &S, px: Option<&S::Prep>, y: &S, py: Option<&S::Prep>| match (px, py) {
+            (Some(px), Some(py)) => x.mul_prepped(px, y, py),
+            _ => *x * *y,
         };
         // (Written into a copy of `self`: the partials are not moved again.)
         let mut out = *self;
         for j in 0..NDUAL {
             if has(self.nz, j) {
-                out.d[j] = term(&self.d[j], pa.d[j].as_ref(), &o.v, &po.v);
+                out.d[j] = term(&self.d[j], pa.d[j].as_ref(), &o.v, Some(&po.v));
             }
         }
         if o.nz != 0 {
@@ -420,7 +417,7 @@ impl<S: Scalar> Scalar for Dual<S> {
                 if !has(o.nz, j) {
                     continue;
                 }
-                let vy = term_r(&self.v, &pa.v, &o.d[j], po.d[j].as_ref());
+                let vy = term(&self.v, Some(&pa.v), &o.d[j], po.d[j].as_ref());
                 out.d[j] = if has(self.nz, j) { out.d[j] + &vy } else { vy };
             }
         }

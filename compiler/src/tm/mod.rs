@@ -689,7 +689,12 @@ fn aff_of_mr(m: &MR) -> AffM {
 
 /// Deviation box at a step end: `range(P) + box(Z)`.
 pub fn deviation_box<const N: usize>(poly: &[TmN<N>; 9], hull: &[f64; 9]) -> [Iv; 9] {
-    core::array::from_fn(|i| poly[i].range() + Iv::sym(hull[i]))
+    deviation_box_of(&core::array::from_fn(|i| poly[i].range()), hull)
+}
+
+/// [`deviation_box`] from the models' ranges.
+fn deviation_box_of(prange: &[Iv; 9], hull: &[f64; 9]) -> [Iv; 9] {
+    core::array::from_fn(|i| prange[i] + Iv::sym(hull[i]))
 }
 
 /// Optional per-step-end observer (for diagnostics): time, polynomial
@@ -1009,9 +1014,8 @@ impl<const N: usize> reach::Integrator for TmEngine<'_, '_, N> {
         Ok(out.step)
     }
     fn deviation(&mut self, t: f64) -> [Iv; 9] {
-        // `TmState::deviation_box`, from the ranges kept for the next step.
-        let prange = self.prange();
-        let dbox: [Iv; 9] = core::array::from_fn(|i| prange[i] + Iv::sym(self.st.hull[i]));
+        // From the ranges kept for the next step.
+        let dbox = deviation_box_of(&self.prange(), &self.st.hull);
         (self.obs)(t, &dbox, &self.st.hull);
         dbox
     }
