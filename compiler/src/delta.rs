@@ -179,7 +179,7 @@ impl Delta {
         let rf_iv = reach::reference_over(p, &prob.leg, Iv::new(t0, t1));
         let pv: [Iv; 6] = core::array::from_fn(|j| {
             if j < 3 {
-                rf_iv.acc[j]
+                rf_iv.ff.acc[j]
             } else {
                 rf_iv.jerk[j - 3]
             }
@@ -453,7 +453,7 @@ fn forcing_of(p: &Params, rec: &FlowRecord) -> Option<AffM> {
     let ed: [Dual<Tm1>; 9] = core::array::from_fn(|i| {
         Dual::konst(rec.x[i].folded::<NF1>(1).add_iv(Iv::sym(rec.zstep[i])))
     });
-    let g = model::deviation_field(p, &rd, &ed);
+    let g = model::deviation_field(p, &rd.ff, &ed);
     let cols: [[Tm1; 9]; 9] =
         core::array::from_fn(|i| core::array::from_fn(|j| if j < 6 { g[i].d[j] } else { zero }));
     let b = AffM::from_tms(&cols)?;
@@ -517,7 +517,7 @@ fn d2(v: Dual<Iv>, o: usize, seed: Iv) -> D2 {
 fn field_d2(p: &Params, e: &[D2; 9], pv: &[D2; 6]) -> [D2; 9] {
     let rest = [D2::konst(Dual::konst(Iv::point(0.0))); 3];
     let rd = model::feed_forward(p, rest, rest, [pv[0], pv[1], pv[2]], [pv[3], pv[4], pv[5]]);
-    model::deviation_field(p, &rd, e)
+    model::deviation_field(p, &rd.ff, e)
 }
 
 /// `ΔJ ≥ |D_e G(e', p') − D_e G(e, 0)|` entrywise for every `e'` of

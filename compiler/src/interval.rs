@@ -332,6 +332,20 @@ macro_rules! by_ref_rhs {
 }
 by_ref_rhs!(Add add, Sub sub, Mul mul, Div div);
 
+// The in-place sums `Scalar` asks for: the same operations.
+impl core::ops::AddAssign<&Iv> for Iv {
+    #[inline]
+    fn add_assign(&mut self, o: &Iv) {
+        *self = *self + *o;
+    }
+}
+impl core::ops::SubAssign<&Iv> for Iv {
+    #[inline]
+    fn sub_assign(&mut self, o: &Iv) {
+        *self = *self - *o;
+    }
+}
+
 impl Div for Iv {
     type Output = Iv;
     #[inline]

@@ -91,8 +91,20 @@ impl Leg {
 pub struct RefPoint<S> {
     pub pos: [S; 3],
     pub vel: [S; 3],
-    pub acc: [S; 3],
     pub jerk: [S; 3],
+    /// Everything else, which is all the deviation field reads.
+    pub ff: FieldRef<S>,
+}
+
+/// The part of the reference that [`deviation_field`] reads: the
+/// acceleration it subtracts and the feed-forward. Its own type so that
+/// the reach engine lifts only these eleven values to Taylor models (or
+/// to their derivatives) per step, not the reference's twenty: on models
+/// each is 7 KB (a `Dual` of them 18 KB), and lifting, converting and
+/// copying the unread nine was work for nothing.
+#[derive(Clone, Copy, Debug)]
+pub struct FieldRef<S> {
+    pub acc: [S; 3],
     pub gamma_ff: S,
     pub phi_d: S,
     pub theta_d: S,
@@ -106,8 +118,16 @@ impl<S: Copy> RefPoint<S> {
         RefPoint {
             pos: self.pos.map(&f),
             vel: self.vel.map(&f),
-            acc: self.acc.map(&f),
             jerk: self.jerk.map(&f),
+            ff: self.ff.map(f),
+        }
+    }
+}
+
+impl<S: Copy> FieldRef<S> {
+    pub fn map<T>(&self, f: impl Fn(S) -> T) -> FieldRef<T> {
+        FieldRef {
+            acc: self.acc.map(&f),
             gamma_ff: f(self.gamma_ff),
             phi_d: f(self.phi_d),
             theta_d: f(self.theta_d),
@@ -156,14 +176,16 @@ pub fn feed_forward<S: Scalar>(
     RefPoint {
         pos,
         vel,
-        acc,
         jerk,
-        gamma_ff: norm_a.scale(p.mass),
-        phi_d,
-        theta_d,
-        dphi_d,
-        dtheta_d,
-        omega_ff,
+        ff: FieldRef {
+            acc,
+            gamma_ff: norm_a.scale(p.mass),
+            phi_d,
+            theta_d,
+            dphi_d,
+            dtheta_d,
+            omega_ff,
+        },
     }
 }
 
@@ -222,7 +244,7 @@ impl<S: Scalar> Trig<S> {
 /// actual `(phi, theta, psi)` and `tr` its [`Trig`].
 pub fn controller<S: Scalar>(
     p: &Params,
-    rf: &RefPoint<S>,
+    rf: &FieldRef<S>,
     e_r: &[S; 3],
     e_v: &[S; 3],
     att: &[S; 3],
@@ -287,7 +309,7 @@ pub fn closed_loop<S: Scalar>(p: &Params, rf: &RefPoint<S>, x: &[S; 9]) -> [S; 9
     let e_v = [rf.vel[0] - x[3], rf.vel[1] - x[4], rf.vel[2] - x[5]];
     let att = [x[6], x[7], x[8]];
     let tr = Trig::of(&att);
-    let (gamma, omega, b3) = controller(p, rf, &e_r, &e_v, &att, &tr);
+    let (gamma, omega, b3) = controller(p, &rf.ff, &e_r, &e_v, &att, &tr);
     let (acc, rates) = plant(p, &tr, &gamma, omega, &b3);
     [
         x[3], x[4], x[5], acc[0], acc[1], acc[2], rates[0], rates[1], rates[2],
@@ -297,7 +319,7 @@ pub fn closed_loop<S: Scalar>(p: &Params, rf: &RefPoint<S>, x: &[S; 9]) -> [S; 9
 /// The same vector field in deviation coordinates `e = x - x_ref(t)`, where
 /// `x_ref = (r_d, r_d', phi_d, theta_d, 0)`: returns `e'`. Zero at `e = 0`
 /// (exactly, in real arithmetic). The reach engine's only entry point.
-pub fn deviation_field<S: Scalar>(p: &Params, rf: &RefPoint<S>, e: &[S; 9]) -> [S; 9] {
+pub fn deviation_field<S: Scalar>(p: &Params, rf: &FieldRef<S>, e: &[S; 9]) -> [S; 9] {
     let e_r = [-e[0], -e[1], -e[2]];
     let e_v = [-e[3], -e[4], -e[5]];
     let att = [rf.phi_d + &e[6], rf.theta_d + &e[7], e[8]];
@@ -329,8 +351,8 @@ pub fn reference_state<S: Scalar>(rf: &RefPoint<S>) -> [S; 9] {
         rf.vel[0],
         rf.vel[1],
         rf.vel[2],
-        rf.phi_d,
-        rf.theta_d,
+        rf.ff.phi_d,
+        rf.ff.theta_d,
         S::cst(0.0),
     ]
 }
@@ -347,7 +369,7 @@ pub fn inputs(p: &Params, leg: &Leg, t: f64, x: &[f64; 9]) -> (f64, [f64; 3]) {
     let e_r = [rf.pos[0] - x[0], rf.pos[1] - x[1], rf.pos[2] - x[2]];
     let e_v = [rf.vel[0] - x[3], rf.vel[1] - x[4], rf.vel[2] - x[5]];
     let att = [x[6], x[7], x[8]];
-    let (gamma, omega, _) = controller(p, &rf, &e_r, &e_v, &att, &Trig::of(&att));
+    let (gamma, omega, _) = controller(p, &rf.ff, &e_r, &e_v, &att, &Trig::of(&att));
     (gamma, omega)
 }
 

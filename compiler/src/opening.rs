@@ -618,13 +618,13 @@ fn up(x: f64) -> f64 {
 /// in `p = (acc, jerk)` by forward differentiation over intervals.
 fn forcing(p: &Params, rf: &RefPoint<Iv>, e: &[Iv; 9]) -> Option<[Iv; 9]> {
     let zero = Iv::point(0.0);
-    let pv: [Iv; 6] = core::array::from_fn(|j| if j < 3 { rf.acc[j] } else { rf.jerk[j - 3] });
+    let pv: [Iv; 6] = core::array::from_fn(|j| if j < 3 { rf.ff.acc[j] } else { rf.jerk[j - 3] });
     let acc: [Dual<Iv>; 3] = core::array::from_fn(|j| Dual::var(pv[j].hull(zero), j));
     let jerk: [Dual<Iv>; 3] = core::array::from_fn(|j| Dual::var(pv[3 + j].hull(zero), 3 + j));
     let rest = [Dual::konst(zero); 3];
     let rd = model::feed_forward(p, rest, rest, acc, jerk);
     let ed = e.map(Dual::konst);
-    let g = model::deviation_field(p, &rd, &ed);
+    let g = model::deviation_field(p, &rd.ff, &ed);
     let b: [Iv; 9] = core::array::from_fn(|i| (0..6).fold(zero, |b, j| b + g[i].d[j] * pv[j]));
     b.iter().all(|b| b.is_finite()).then_some(b)
 }

@@ -330,12 +330,12 @@ fn septic_over(u: Iv) -> [Iv; 4] {
 
 /// Interval evaluation of `F` over a deviation box.
 fn field_iv(p: &Params, rf: &RefPoint<Iv>, e: &[Iv; 9]) -> [Iv; 9] {
-    model::deviation_field(p, rf, e)
+    model::deviation_field(p, &rf.ff, e)
 }
 
 /// Jacobian enclosure `D_e F` over the deviation box `e`.
 pub(crate) fn jacobian_iv(p: &Params, rf: &RefPoint<Iv>, e: &[Iv; 9]) -> [[Iv; 9]; 9] {
-    let rd = rf.map(Dual::konst);
+    let rd = rf.ff.map(Dual::konst);
     let ed: [Dual<Iv>; 9] = core::array::from_fn(|i| Dual::var(e[i], i));
     let out = model::deviation_field(p, &rd, &ed);
     core::array::from_fn(|i| out[i].d)

@@ -13,7 +13,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use crate::interval::Iv;
-use core::ops::{Add, Div, Mul, Neg, Sub};
+use core::ops::{Add, AddAssign, Div, Mul, Neg, Sub, SubAssign};
 
 /// The right operand may also be given by reference (`a * &b`): a Taylor
 /// model is 2–7 KB and a `Dual` of them ten times that, so the model's hot
@@ -32,6 +32,8 @@ pub trait Scalar:
     + for<'a> Sub<&'a Self, Output = Self>
     + for<'a> Mul<&'a Self, Output = Self>
     + for<'a> Div<&'a Self, Output = Self>
+    + for<'a> AddAssign<&'a Self>
+    + for<'a> SubAssign<&'a Self>
 {
     /// Division by a non-constant `b` is multiplication by a reciprocal
     /// computed from `b` alone (Taylor models: `a / b = a · (1/b)`). The
@@ -56,6 +58,11 @@ pub trait Scalar:
     }
     fn sqrt(self) -> Self;
     fn atan(self) -> Self;
+    /// `*self = -*self`, in place (for a Taylor model, without moving it).
+    #[inline]
+    fn neg_assign(&mut self) {
+        *self = -*self;
+    }
     #[inline]
     fn sqr(self) -> Self {
         self * self
@@ -93,7 +100,7 @@ pub trait Scalar:
         for j in 0..K {
             if mask >> j & 1 == 1 {
                 let t = *m * ys[j];
-                acc[j] = accumulate(acc[j], acc_mask >> j & 1 == 1, t, sub);
+                accumulate(&mut acc[j], acc_mask >> j & 1 == 1, t, sub);
             }
         }
     }
@@ -110,15 +117,18 @@ pub trait Scalar:
     fn mul_prepped(&self, pa: &Self::Prep, o: &Self, po: &Self::Prep) -> Self;
 }
 
-/// `a ± t`, or `±t` if `a` is absent (`has_a` false): one term of
-/// [`Scalar::mul_left_all_add`].
+/// `a ← a ± t`, or `a ← ±t` if `a` is absent (`has_a` false), in place:
+/// one term of [`Scalar::mul_left_all_add`].
 #[inline]
-pub(crate) fn accumulate<S: Scalar>(a: S, has_a: bool, t: S, sub: bool) -> S {
+pub(crate) fn accumulate<S: Scalar>(a: &mut S, has_a: bool, t: S, sub: bool) {
     match (has_a, sub) {
-        (true, false) => a + &t,
-        (true, true) => a - &t,
-        (false, false) => t,
-        (false, true) => -t,
+        (true, false) => *a += &t,
+        (true, true) => *a -= &t,
+        (false, false) => *a = t,
+        (false, true) => {
+            *a = t;
+            a.neg_assign();
+        }
     }
 }
 
@@ -270,19 +280,44 @@ impl<S: Scalar> Dual<S> {
     }
 }
 
-impl<S: Scalar> Add<&Dual<S>> for Dual<S> {
-    type Output = Self;
+// Sums and negation in place, partial by partial (a `Dual` of Taylor
+// models is ten of them: by value each partial was moved twice).
+impl<S: Scalar> AddAssign<&Dual<S>> for Dual<S> {
     #[inline]
-    fn add(mut self, o: &Self) -> Self {
+    fn add_assign(&mut self, o: &Self) {
         for j in 0..NDUAL {
             match (has(self.nz, j), has(o.nz, j)) {
-                (true, true) => self.d[j] = self.d[j] + &o.d[j],
+                (true, true) => self.d[j] += &o.d[j],
                 (false, true) => self.d[j] = o.d[j],
                 _ => {}
             }
         }
-        self.v = self.v + &o.v;
+        self.v += &o.v;
         self.nz |= o.nz;
+    }
+}
+impl<S: Scalar> SubAssign<&Dual<S>> for Dual<S> {
+    #[inline]
+    fn sub_assign(&mut self, o: &Self) {
+        for j in 0..NDUAL {
+            match (has(self.nz, j), has(o.nz, j)) {
+                (true, true) => self.d[j] -= &o.d[j],
+                (false, true) => {
+                    self.d[j] = o.d[j];
+                    self.d[j].neg_assign();
+                }
+                _ => {}
+            }
+        }
+        self.v -= &o.v;
+        self.nz |= o.nz;
+    }
+}
+impl<S: Scalar> Add<&Dual<S>> for Dual<S> {
+    type Output = Self;
+    #[inline]
+    fn add(mut self, o: &Self) -> Self {
+        self += o;
         self
     }
 }
@@ -290,28 +325,27 @@ impl<S: Scalar> Sub<&Dual<S>> for Dual<S> {
     type Output = Self;
     #[inline]
     fn sub(mut self, o: &Self) -> Self {
-        for j in 0..NDUAL {
-            match (has(self.nz, j), has(o.nz, j)) {
-                (true, true) => self.d[j] = self.d[j] - &o.d[j],
-                (false, true) => self.d[j] = -o.d[j],
-                _ => {}
+        self -= o;
+        self
+    }
+}
+impl<S: Scalar> Dual<S> {
+    /// `self ← −self`, partial by partial.
+    #[inline]
+    fn negate(&mut self) {
+        for (j, x) in self.d.iter_mut().enumerate() {
+            if has(self.nz, j) {
+                x.neg_assign();
             }
         }
-        self.v = self.v - &o.v;
-        self.nz |= o.nz;
-        self
+        self.v.neg_assign();
     }
 }
 impl<S: Scalar> Neg for Dual<S> {
     type Output = Self;
     #[inline]
     fn neg(mut self) -> Self {
-        for (j, x) in self.d.iter_mut().enumerate() {
-            if has(self.nz, j) {
-                *x = -*x;
-            }
-        }
-        self.v = -self.v;
+        self.negate();
         self
     }
 }
@@ -387,6 +421,10 @@ pub struct DualPrep<S: Scalar> {
 
 impl<S: Scalar> Scalar for Dual<S> {
     type Prep = DualPrep<S>;
+    #[inline]
+    fn neg_assign(&mut self) {
+        self.negate();
+    }
     #[inline]
     fn prep(&self) -> DualPrep<S> {
         DualPrep {

@@ -68,7 +68,7 @@ fn vector_field_and_controller() {
         for (name, got) in [
             ("pos", rf.pos),
             ("vel", rf.vel),
-            ("acc", rf.acc),
+            ("acc", rf.ff.acc),
             ("jerk", rf.jerk),
         ] {
             let want: [f64; 3] = arr(&r[name]);

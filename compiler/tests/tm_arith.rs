@@ -255,7 +255,7 @@ fn field_jacobian_on_compact_models_encloses() {
     let mut rng = ChaCha8Rng::seed_from_u64(31);
     for &(t0, h) in &[(0.0, 0.02), (3.0, 0.02), (leg.duration + 1.0, 0.05)] {
         let rf = shieldc::tm::reference_tm(&p, &leg, t0, h);
-        let rd = rf.map(|t| Dual::konst(t.narrow::<NC2>(2)));
+        let rd = rf.ff.map(|t| Dual::konst(t.narrow::<NC2>(2)));
         let xd: [Dual<Tm2>; 9] =
             core::array::from_fn(|i| Dual::var(Tm::xi(i, 0.0, guard[i]).narrow::<NC2>(2), i));
         let jac = model::deviation_field(&p, &rd, &xd);
@@ -263,7 +263,7 @@ fn field_jacobian_on_compact_models_encloses() {
             let (xi, tau) = point(&mut rng);
             let rff = model::reference(&p, &leg, t0 + h * tau).map(Dual::konst);
             let e: [Dual<f64>; 9] = core::array::from_fn(|i| Dual::var(guard[i] * xi[i], i));
-            let je = model::deviation_field(&p, &rff, &e);
+            let je = model::deviation_field(&p, &rff.ff, &e);
             for i in 0..9 {
                 for j in 0..9 {
                     check("jacobian", &jac[i].d[j], &xi, tau, je[i].d[j]);
@@ -289,13 +289,13 @@ fn deviation_field_encloses() {
     ] {
         let rf = shieldc::tm::reference_tm(&p, &leg, t0, h);
         let x: [Tm; 9] = core::array::from_fn(|i| Tm::xi(i, 0.0, guard[i]));
-        let f = model::deviation_field(&p, &rf, &x);
+        let f = model::deviation_field(&p, &rf.ff, &x);
         for _ in 0..2000 {
             let (xi, tau) = point(&mut rng);
             let t = t0 + h * tau;
             let rff = model::reference(&p, &leg, t);
             let e: [f64; 9] = core::array::from_fn(|i| guard[i] * xi[i]);
-            let fe = model::deviation_field(&p, &rff, &e);
+            let fe = model::deviation_field(&p, &rff.ff, &e);
             for i in 0..9 {
                 check("field", &f[i], &xi, tau, fe[i]);
             }
@@ -322,14 +322,14 @@ fn tm_step_encloses_simulation() {
     let x = shieldc::tm::tm_step(&p, &rf, &x0, h).expect("step validates");
     let guides = [M9::zeros(), M9::from_element(0.05), M9::from_element(2.0)];
     for (g, hj) in guides.iter().enumerate() {
-        let xg = shieldc::tm::tm_step_guided(&p, &rf, &x0, h, Some(hj), None, None)
+        let xg = shieldc::tm::tm_step_guided(&p, &rf.ff, &x0, h, Some(hj), None, None)
             .expect("step validates");
         step_encloses(&p, &leg, &guard, t0, h, &xg.flow, 10 + g as u64);
     }
     step_encloses(&p, &leg, &guard, t0, h, &x, 3);
     // The next step from the first one's end (its polynomial part: the
     // engine moves the remainder into its error zonotope).
-    let first = shieldc::tm::tm_step_guided(&p, &rf, &x0, h, Some(&guides[1]), None, None)
+    let first = shieldc::tm::tm_step_guided(&p, &rf.ff, &x0, h, Some(&guides[1]), None, None)
         .expect("step validates");
     let p1: [Tm; 9] = core::array::from_fn(|i| {
         let mut q = first.flow[i].at_tau_one();
@@ -341,7 +341,7 @@ fn tm_step_encloses_simulation() {
     for (k, hint) in [first.w, tiny].iter().enumerate() {
         let next = shieldc::tm::tm_step_guided(
             &p,
-            &rf1,
+            &rf1.ff,
             &p1,
             h,
             Some(&guides[1]),
@@ -523,8 +523,9 @@ fn guesses_are_the_models_polynomials() {
     for &(t0, h) in &[(0.0, 0.02), (3.0, 0.02), (leg.duration + 1.0, 0.05)] {
         let rf = shieldc::tm::reference_tm(&p, &leg, t0, h);
         let x: [Tm; 9] = core::array::from_fn(|i| Tm::xi(i, 0.0, guard[i]));
-        let f = model::deviation_field(&p, &rf, &x);
-        let g = model::deviation_field(&p, &rf.map(|t| Guess::of(&t)), &x.map(|t| Guess::of(&t)));
+        let f = model::deviation_field(&p, &rf.ff, &x);
+        let g =
+            model::deviation_field(&p, &rf.ff.map(|t| Guess::of(&t)), &x.map(|t| Guess::of(&t)));
         for i in 0..9 {
             same("field", &g[i], &f[i]);
         }
@@ -567,7 +568,7 @@ fn sparse_partials_skip_only_zeros() {
             core::array::from_fn(|i| rng.random_range(-0.5..0.5) * if i < 6 { 1.0 } else { 0.2 });
         let sparse = model::deviation_field(
             &p,
-            &rf.map(Dual::konst),
+            &rf.ff.map(Dual::konst),
             &core::array::from_fn(|i| Dual::var(e[i], i)),
         );
         let live = |mut d: Dual<f64>| {
@@ -576,7 +577,7 @@ fn sparse_partials_skip_only_zeros() {
         };
         let dense = model::deviation_field(
             &p,
-            &rf.map(|x| live(Dual::konst(x))),
+            &rf.ff.map(|x| live(Dual::konst(x))),
             &core::array::from_fn(|i| live(Dual::var(e[i], i))),
         );
         for i in 0..9 {

@@ -71,7 +71,7 @@ pub mod poly;
 
 use crate::flight::TubeStep;
 use crate::interval::Iv;
-use crate::model::{self, Leg, Params, RefPoint};
+use crate::model::{self, FieldRef, Leg, Params, RefPoint};
 use crate::reach::{self, reference_over, FlightProblem, StepFail, Tube};
 use crate::scalar::Dual;
 use affine::{AGen, AffM};
@@ -176,7 +176,7 @@ fn lift<const N: usize>(t: &poly::Tm0, d: usize) -> TmN<N> {
 }
 
 type RefKey = [u64; 9];
-type RefCache = std::collections::HashMap<RefKey, (Params, RefPoint<poly::Tm0>)>;
+type RefCache = std::collections::HashMap<RefKey, (Params, FieldRef<poly::Tm0>)>;
 
 /// Most steps remembered by [`reference_tm_remembered`] (~1 KB each).
 const REF_CACHE_MAX: usize = 1 << 16;
@@ -194,7 +194,7 @@ fn reference_tm_remembered<const N: usize>(
     t0: f64,
     h: f64,
     order: usize,
-) -> RefPoint<TmN<N>> {
+) -> FieldRef<TmN<N>> {
     use std::sync::Mutex;
     static CACHE: Mutex<Option<RefCache>> = Mutex::new(None);
     let key: RefKey = [
@@ -216,7 +216,7 @@ fn reference_tm_remembered<const N: usize>(
             }
         }
     }
-    let rf = reference_tau(p, leg, t0, h);
+    let rf = reference_tau(p, leg, t0, h).ff;
     if let Ok(mut cache) = CACHE.lock() {
         let c = cache.get_or_insert_with(RefCache::new);
         if c.len() >= REF_CACHE_MAX {
@@ -236,7 +236,7 @@ fn strip<const N: usize>(x: &[TmN<N>; 9]) -> [TmN<N>; 9] {
 
 fn picard<const N: usize>(
     p: &Params,
-    rf: &RefPoint<TmN<N>>,
+    rf: &FieldRef<TmN<N>>,
     p0: &[TmN<N>; 9],
     x: &[TmN<N>; 9],
     h: f64,
@@ -249,7 +249,7 @@ fn picard<const N: usize>(
 /// polynomials, remainders zero.
 fn guess_picard<const N: usize>(
     p: &Params,
-    rf: &RefPoint<poly::Guess<N>>,
+    rf: &FieldRef<poly::Guess<N>>,
     p0: &[TmN<N>; 9],
     x: &[TmN<N>; 9],
     h: f64,
@@ -270,7 +270,7 @@ impl<const N: usize> TmN<N> {
 /// Validated Taylor-model flow over one step from the polynomials `p0`
 /// (in `ξ`): returns `x` with the solution in `x` for all `(ξ, τ)`.
 pub fn tm_step(p: &Params, rf: &RefPoint<Tm>, p0: &[Tm; 9], h: f64) -> Option<[Tm; 9]> {
-    tm_step_guided(p, rf, p0, h, None, None, None).map(|v| *v.flow)
+    tm_step_guided(p, &rf.ff, p0, h, None, None, None).map(|v| *v.flow)
 }
 
 /// A step's validated flow, and the candidate remainder `w` that
@@ -294,7 +294,7 @@ pub type Models<const N: usize> = Box<[TmN<N>; 9]>;
 /// the field: position's through velocity's, and so on).
 pub fn tm_step_guided<const N: usize>(
     p: &Params,
-    rf: &RefPoint<TmN<N>>,
+    rf: &FieldRef<TmN<N>>,
     p0: &[TmN<N>; 9],
     h: f64,
     hj: Option<&lohner::M9>,
@@ -353,7 +353,7 @@ pub fn tm_step_guided<const N: usize>(
         if !w.iter().all(|v| v.is_finite()) {
             return None;
         }
-        if let Some(out) = validate(p, rf, p0, &x, h, &mut w) {
+        if let Some(out) = validate(p, rf, p0, &mut x, h, &mut w) {
             return Some(out);
         }
     }
@@ -364,7 +364,7 @@ pub fn tm_step_guided<const N: usize>(
 /// application, aimed at the fixed point with `hj` (see [`tm_step_guided`]).
 fn first_candidate<const N: usize>(
     p: &Params,
-    rf: &RefPoint<TmN<N>>,
+    rf: &FieldRef<TmN<N>>,
     p0: &[TmN<N>; 9],
     x: &[TmN<N>; 9],
     h: f64,
@@ -395,9 +395,9 @@ fn first_candidate<const N: usize>(
 /// winf)`.
 fn validate<const N: usize>(
     p: &Params,
-    rf: &RefPoint<TmN<N>>,
+    rf: &FieldRef<TmN<N>>,
     p0: &[TmN<N>; 9],
-    x: &[TmN<N>; 9],
+    x: &mut [TmN<N>; 9],
     h: f64,
     w: &mut [Iv; 9],
 ) -> Option<Validated<N>> {
@@ -408,11 +408,16 @@ fn validate<const N: usize>(
         // 1.242 m and 28.7e9 instructions, a tenth 1.238 m and 28.9e9.)
         w[i] + Iv::sym(0.1 * m + 1e-13)
     });
-    let mut xw = *x;
+    // `x + winf` in `x`'s own storage (its remainders put back after:
+    // copying the nine models was 2% of the engine's copies).
+    let r0: [Iv; 9] = core::array::from_fn(|i| x[i].r);
     for i in 0..9 {
-        xw[i].r = winf[i];
+        x[i].r = winf[i];
     }
-    let y = picard(p, rf, p0, &xw, h);
+    let y = picard(p, rf, p0, x, h);
+    for i in 0..9 {
+        x[i].r = r0[i];
+    }
     let d: [Iv; 9] = core::array::from_fn(|i| (y[i] - x[i]).range());
     if d.iter()
         .zip(winf.iter())
@@ -441,7 +446,7 @@ fn validate<const N: usize>(
 fn tm_jacobian<const N: usize, const S: usize>(
     p: &Params,
     cfg: &TmConfig,
-    rf_tm: &RefPoint<TmN<S>>,
+    rf_tm: &FieldRef<TmN<S>>,
     x: &[TmN<S>; 9],
     zstep: &[f64; 9],
     jac_iv: &[[Iv; 9]; 9],
@@ -1259,8 +1264,8 @@ mod tests {
     /// parameters are not served another's.
     #[test]
     fn the_remembered_reference_is_the_reference() {
-        let same = |a: &RefPoint<Tm>, b: &RefPoint<Tm>| {
-            let bits = |r: &RefPoint<Tm>| {
+        let same = |a: &FieldRef<Tm>, b: &FieldRef<Tm>| {
+            let bits = |r: &FieldRef<Tm>| {
                 let v = std::cell::RefCell::new(Vec::new());
                 r.map(|t| {
                     let mut v = v.borrow_mut();
@@ -1276,13 +1281,19 @@ mod tests {
         let leg = Leg::new(&p, [0.0, 0.0, 10.0], [7.0, -3.0, 10.0]);
         for &(t0, h) in &[(0.0, 0.015), (0.3, 0.015), (leg.duration + 0.5, 0.0075)] {
             let fresh = reference_tm(&p, &leg, t0, h);
-            same(&reference_tm_remembered(&p, &leg, t0, h, poly::DEG), &fresh);
-            same(&reference_tm_remembered(&p, &leg, t0, h, poly::DEG), &fresh);
+            same(
+                &reference_tm_remembered(&p, &leg, t0, h, poly::DEG),
+                &fresh.ff,
+            );
+            same(
+                &reference_tm_remembered(&p, &leg, t0, h, poly::DEG),
+                &fresh.ff,
+            );
             let mut q = p;
             q.mass *= 1.5;
             same(
                 &reference_tm_remembered(&q, &leg, t0, h, poly::DEG),
-                &reference_tm(&q, &leg, t0, h),
+                &reference_tm(&q, &leg, t0, h).ff,
             );
         }
     }

@@ -32,7 +32,7 @@
 
 use crate::interval::Iv;
 use crate::scalar::Scalar;
-use core::ops::{Add, Div, Mul, Neg, Sub};
+use core::ops::{Add, AddAssign, Div, Mul, Neg, Sub, SubAssign};
 
 /// Number of `ξ` variables.
 pub const NX: usize = 9;
@@ -848,53 +848,82 @@ by_value_rhs!(Sub sub);
 by_value_rhs!(Mul mul);
 by_value_rhs!(Div div);
 
+// Sums and negation work in place: a model is 2–7 KB, and `a + &b` by
+// value moved the sum from the argument's storage to the result's (a
+// fifth of the engine's time was such copies). `a += &b` in the model's
+// code moves nothing.
 impl<const N: usize, const T: usize> Add<&TmN<N, T>> for TmN<N, T> {
     type Output = Self;
     #[inline]
-    fn add(self, o: &Self) -> Self {
-        if self.d != o.d {
-            let d = self.d.min(o.d) as usize;
-            return self.truncated(d) + o.truncated(d);
-        }
-        self.sum(o, 1.0)
+    fn add(mut self, o: &Self) -> Self {
+        self.sum_assign(o, 1.0);
+        self
+    }
+}
+
+impl<const N: usize, const T: usize> AddAssign<&TmN<N, T>> for TmN<N, T> {
+    #[inline]
+    fn add_assign(&mut self, o: &Self) {
+        self.sum_assign(o, 1.0);
+    }
+}
+
+impl<const N: usize, const T: usize> SubAssign<&TmN<N, T>> for TmN<N, T> {
+    #[inline]
+    fn sub_assign(&mut self, o: &Self) {
+        self.sum_assign(o, -1.0);
     }
 }
 
 impl<const N: usize, const T: usize> TmN<N, T> {
-    /// `self + sign · o` (`sign` = ±1), of equal orders.
+    /// `self ← self + sign · o` (`sign` = ±1), at the lower of the two
+    /// orders.
     #[inline]
-    fn sum(mut self, o: &Self, sign: f64) -> Self {
+    fn sum_assign(&mut self, o: &Self, sign: f64) {
+        if self.d != o.d {
+            let d = self.d.min(o.d) as usize;
+            *self = self.truncated(d);
+            self.sum_equal(&o.truncated(d), sign);
+        } else {
+            self.sum_equal(o, sign);
+        }
+    }
+
+    /// `self ← self + sign · o` (`sign` = ±1), of equal orders.
+    #[inline]
+    fn sum_equal(&mut self, o: &Self, sign: f64) {
         self.add_coefs(o, sign);
         // |fl(x±y) - (x±y)| ≤ u |fl(x±y)|.
         let a = abs_sum(self.live());
         let r = if sign < 0.0 { -o.r } else { o.r };
         self.r = self.r + r + Iv::sym(up(a * ERR) + TINY);
-        self
+    }
+
+    /// `self ← −self` (exact).
+    #[inline]
+    fn negate(&mut self) {
+        for x in self.c[..nm(self.d) * T].iter_mut() {
+            *x = -*x;
+        }
+        self.r = -self.r;
     }
 }
 
 impl<const N: usize, const T: usize> Sub<&TmN<N, T>> for TmN<N, T> {
     type Output = Self;
     #[inline]
-    fn sub(self, o: &Self) -> Self {
-        if self.d != o.d {
-            let d = self.d.min(o.d) as usize;
-            return self.truncated(d) - o.truncated(d);
-        }
-        self.sum(o, -1.0)
+    fn sub(mut self, o: &Self) -> Self {
+        self.sum_assign(o, -1.0);
+        self
     }
 }
 
 impl<const N: usize, const T: usize> Neg for TmN<N, T> {
     type Output = Self;
     #[inline]
-    fn neg(self) -> Self {
-        let mut out = self;
-        for x in out.c[..nm(self.d) * T].iter_mut() {
-            *x = -*x;
-        }
-        out.r = -self.r;
-        out
+    fn neg(mut self) -> Self {
+        self.negate();
+        self
     }
 }
 
@@ -1132,7 +1161,7 @@ impl<const N: usize, const T: usize> Scalar for TmN<N, T> {
             } else {
                 m.mul_scanned(&sm, y, &y.scan(!zero_r(m.r)))
             };
-            acc[j] = crate::scalar::accumulate(acc[j], acc_mask >> j & 1 == 1, t, sub);
+            crate::scalar::accumulate(&mut acc[j], acc_mask >> j & 1 == 1, t, sub);
         }
     }
 
@@ -1170,6 +1199,9 @@ impl<const N: usize, const T: usize> Scalar for TmN<N, T> {
     }
     fn scale(self, c: f64) -> Self {
         self.scaled(c)
+    }
+    fn neg_assign(&mut self) {
+        self.negate();
     }
 }
 
@@ -1247,39 +1279,55 @@ impl<const N: usize> Guess<N> {
 impl<const N: usize> Add<&Guess<N>> for Guess<N> {
     type Output = Self;
     #[inline]
-    fn add(self, o: &Self) -> Self {
-        self.sum(o, 1.0)
+    fn add(mut self, o: &Self) -> Self {
+        self.sum_assign(o, 1.0);
+        self
+    }
+}
+
+impl<const N: usize> AddAssign<&Guess<N>> for Guess<N> {
+    #[inline]
+    fn add_assign(&mut self, o: &Self) {
+        self.sum_assign(o, 1.0);
+    }
+}
+
+impl<const N: usize> SubAssign<&Guess<N>> for Guess<N> {
+    #[inline]
+    fn sub_assign(&mut self, o: &Self) {
+        self.sum_assign(o, -1.0);
     }
 }
 
 impl<const N: usize> Guess<N> {
+    /// `self ← self + sign · o` in place, at the lower of the two orders.
     #[inline]
-    fn sum(self, o: &Self, sign: f64) -> Self {
+    fn sum_assign(&mut self, o: &Self, sign: f64) {
         if self.0.d != o.0.d {
             let d = self.0.d.min(o.0.d) as usize;
-            return self.truncated(d).sum(&o.truncated(d), sign);
+            *self = self.truncated(d);
+            self.0.add_coefs(&o.truncated(d).0, sign);
+        } else {
+            self.0.add_coefs(&o.0, sign);
         }
-        let mut out = self;
-        out.0.add_coefs(&o.0, sign);
-        out
     }
 }
 
 impl<const N: usize> Sub<&Guess<N>> for Guess<N> {
     type Output = Self;
     #[inline]
-    fn sub(self, o: &Self) -> Self {
-        self.sum(o, -1.0)
+    fn sub(mut self, o: &Self) -> Self {
+        self.sum_assign(o, -1.0);
+        self
     }
 }
 
 impl<const N: usize> Neg for Guess<N> {
     type Output = Self;
     #[inline]
-    fn neg(self) -> Self {
-        let mut out = self;
-        out.0.scale_coefs(-1.0);
-        out
+    fn neg(mut self) -> Self {
+        self.0.scale_coefs(-1.0);
+        self
     }
 }
 
@@ -1350,10 +1398,12 @@ impl<const N: usize> Scalar for Guess<N> {
     fn atan(self) -> Self {
         self.compose(atan_coef)
     }
-    fn scale(self, c: f64) -> Self {
-        let mut out = self;
-        out.0.scale_coefs(c);
-        out
+    fn scale(mut self, c: f64) -> Self {
+        self.0.scale_coefs(c);
+        self
+    }
+    fn neg_assign(&mut self) {
+        self.0.scale_coefs(-1.0);
     }
 }
 
