@@ -77,7 +77,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 use crate::interval::Iv;
-use crate::model::{self, Params, RefPoint};
+use crate::model::{self, FieldRef, Params, RefPoint};
 use crate::opening;
 use crate::reach::{self, FlightProblem};
 use crate::scalar::Dual;
@@ -351,36 +351,66 @@ struct Curvature {
     dp: M9,
 }
 
-impl Curvature {
-    fn over(p: &Params, hover: &[Iv; 9], guard: &[f64; 9]) -> Option<Curvature> {
-        let eb: [Iv; 9] = core::array::from_fn(|k| hover[k] + Iv::sym(U_CAP * guard[k]));
+/// What [`HoverStep::of`] evaluates of the feed-forward, which depends on
+/// `p = (acc, jerk)` and the caps alone (the hover's reference is at rest):
+/// the same for every step of every piece, so computed once per opening
+/// ([`HoverStep::of`] evaluated it four times per step, a third of its
+/// cost).
+pub(crate) struct HoverFeedForward {
+    /// `p` a variable at 0 (the forcing `𝔅`, on Taylor models).
+    b: FieldRef<Dual<Tm1>>,
+    /// `p` constant over the caps (the state's second derivatives).
+    ee: FieldRef<D2>,
+    /// `p`'s outer partials over the caps (the mixed second derivatives).
+    pe: FieldRef<D2>,
+    /// `p` inner and outer over the caps (its second derivatives).
+    pp: FieldRef<D2>,
+}
+
+impl HoverFeedForward {
+    pub(crate) fn new(p: &Params) -> HoverFeedForward {
+        let zero = Tm1::constant(0.0);
+        let acc: [Dual<Tm1>; 3] = core::array::from_fn(|j| Dual::var(zero, j));
+        let jerk: [Dual<Tm1>; 3] = core::array::from_fn(|j| Dual::var(zero, 3 + j));
+        let rest = [Dual::konst(zero); 3];
+        let b = model::feed_forward(p, rest, rest, acc, jerk).ff;
         let pb: [Iv; 6] = core::array::from_fn(|j| Iv::sym(P_CAP[j]));
         // Unit seeds of the outer partials on top of the inner ones.
         let one = Iv::point(1.0);
-        let konst_p: [D2; 6] = core::array::from_fn(|j| D2::konst(Dual::konst(pb[j])));
-        let g = field_d2(
+        let ee = feed_forward_d2(p, &core::array::from_fn(|j| D2::konst(Dual::konst(pb[j]))));
+        let pe = feed_forward_d2(p, &core::array::from_fn(|m| d2(Dual::konst(pb[m]), m, one)));
+        let pp = feed_forward_d2(
             p,
+            &core::array::from_fn(|m| d2(Dual::var(pb[m], m), m, one)),
+        );
+        HoverFeedForward { b, ee, pe, pp }
+    }
+}
+
+impl Curvature {
+    fn over(
+        p: &Params,
+        hover: &[Iv; 9],
+        guard: &[f64; 9],
+        ff: &HoverFeedForward,
+    ) -> Option<Curvature> {
+        let eb: [Iv; 9] = core::array::from_fn(|k| hover[k] + Iv::sym(U_CAP * guard[k]));
+        let one = Iv::point(1.0);
+        let g = model::deviation_field(
+            p,
+            &ff.ee,
             &core::array::from_fn(|k| d2(Dual::var(eb[k], k), k, one)),
-            &konst_p,
         );
         let ee = core::array::from_fn(|i| {
             core::array::from_fn(|j| core::array::from_fn(|k| g[i].d[k].d[j].mag()))
         });
         let e_inner: [D2; 9] = core::array::from_fn(|k| D2::konst(Dual::var(eb[k], k)));
-        let g = field_d2(
-            p,
-            &e_inner,
-            &core::array::from_fn(|m| d2(Dual::konst(pb[m]), m, one)),
-        );
+        let g = model::deviation_field(p, &ff.pe, &e_inner);
         let pe = core::array::from_fn(|i| {
             core::array::from_fn(|j| core::array::from_fn(|m| g[i].d[m].d[j].mag()))
         });
         let e_konst: [D2; 9] = core::array::from_fn(|k| D2::konst(Dual::konst(eb[k])));
-        let g = field_d2(
-            p,
-            &e_konst,
-            &core::array::from_fn(|m| d2(Dual::var(pb[m], m), m, one)),
-        );
+        let g = model::deviation_field(p, &ff.pp, &e_konst);
         let pp = core::array::from_fn(|i| {
             core::array::from_fn(|j| core::array::from_fn(|m| g[i].d[m].d[j].mag()))
         });
@@ -427,13 +457,18 @@ impl HoverStep {
 
     /// The step `rec` of a hover's piece with its `𝔅` (forward
     /// differentiation in `p` at `p = 0`, over Taylor models).
-    pub(crate) fn of(p: &Params, guard: &[f64; 9], rec: FlowRecord) -> Option<HoverStep> {
+    pub(crate) fn of(
+        p: &Params,
+        guard: &[f64; 9],
+        ff: &HoverFeedForward,
+        rec: FlowRecord,
+    ) -> Option<HoverStep> {
         // At order 1 (as the flows are kept): its part affine in `ξ` is
         // what is kept, and order 2 bought 0.3% narrower medium flights
         // for builds no faster (4×4 at MODEL.md's guard: 5.3–6.3 s against
         // 5.5–5.7 s).
-        let b = forcing_of(p, &rec)?;
-        let curv = Curvature::over(p, &rec.dev, guard)?;
+        let b = forcing_of(p, &ff.b, &rec)?;
+        let curv = Curvature::over(p, &rec.dev, guard, ff)?;
         Some(HoverStep { rec, b, curv })
     }
 }
@@ -444,16 +479,12 @@ type Tm1 = TmN<NF1, 1>;
 
 /// `𝔅(ξ) ∋ D_p G(e, 0)` for every `e` of `rec`'s `x ± zstep` (columns
 /// 0..6), on its order-1 models.
-fn forcing_of(p: &Params, rec: &FlowRecord) -> Option<AffM> {
+fn forcing_of(p: &Params, rd: &FieldRef<Dual<Tm1>>, rec: &FlowRecord) -> Option<AffM> {
     let zero = Tm1::constant(0.0);
-    let acc: [Dual<Tm1>; 3] = core::array::from_fn(|j| Dual::var(zero, j));
-    let jerk: [Dual<Tm1>; 3] = core::array::from_fn(|j| Dual::var(zero, 3 + j));
-    let rest = [Dual::konst(zero); 3];
-    let rd = model::feed_forward(p, rest, rest, acc, jerk);
     let ed: [Dual<Tm1>; 9] = core::array::from_fn(|i| {
         Dual::konst(rec.x[i].folded::<NF1>(1).add_iv(Iv::sym(rec.zstep[i])))
     });
-    let g = model::deviation_field(p, &rd.ff, &ed);
+    let g = model::deviation_field(p, rd, &ed);
     let cols: [[Tm1; 9]; 9] =
         core::array::from_fn(|i| core::array::from_fn(|j| if j < 6 { g[i].d[j] } else { zero }));
     let b = AffM::from_tms(&cols)?;
@@ -513,11 +544,15 @@ fn d2(v: Dual<Iv>, o: usize, seed: Iv) -> D2 {
     x
 }
 
+/// The feed-forward in [`D2`] of `p = (acc, jerk)`, the reference at rest.
+fn feed_forward_d2(p: &Params, pv: &[D2; 6]) -> FieldRef<D2> {
+    let rest = [D2::konst(Dual::konst(Iv::point(0.0))); 3];
+    model::feed_forward(p, rest, rest, [pv[0], pv[1], pv[2]], [pv[3], pv[4], pv[5]]).ff
+}
+
 /// `G(e, p)` in [`D2`], `p = (acc, jerk)`.
 fn field_d2(p: &Params, e: &[D2; 9], pv: &[D2; 6]) -> [D2; 9] {
-    let rest = [D2::konst(Dual::konst(Iv::point(0.0))); 3];
-    let rd = model::feed_forward(p, rest, rest, [pv[0], pv[1], pv[2]], [pv[3], pv[4], pv[5]]);
-    model::deviation_field(p, &rd.ff, e)
+    model::deviation_field(p, &feed_forward_d2(p, pv), e)
 }
 
 /// `ΔJ ≥ |D_e G(e', p') − D_e G(e, 0)|` entrywise for every `e'` of

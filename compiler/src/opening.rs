@@ -54,7 +54,7 @@
 //! the difference's size; the thresholds (on its zonotope, relative to the
 //! guard) only decide whether it is small enough to be worth it.
 
-use crate::delta::{Delta, HoverStep};
+use crate::delta::{Delta, HoverFeedForward, HoverStep};
 use crate::flight::TubeStep;
 use crate::interval::Iv;
 use crate::model::{self, Params, RefPoint};
@@ -221,6 +221,7 @@ impl Opening {
         sources.dedup();
         // One big-stack thread per piece for all its marks (`run_span`
         // then runs on it).
+        let hover_ff = HoverFeedForward::new(p);
         let runs: Vec<_> = sources
             .par_iter()
             .map(|&i| {
@@ -229,7 +230,7 @@ impl Opening {
                     // Each step's `𝔅` for the flights' differences (`delta`).
                     let flows: Option<Vec<HoverStep>> = flows
                         .into_iter()
-                        .map(|r| HoverStep::of(p, &hover.guard, r))
+                        .map(|r| HoverStep::of(p, &hover.guard, &hover_ff, r))
                         .collect();
                     Some((st, steps, flows?))
                 })
