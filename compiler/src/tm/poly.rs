@@ -848,10 +848,10 @@ by_value_rhs!(Sub sub);
 by_value_rhs!(Mul mul);
 by_value_rhs!(Div div);
 
-// Sums and negation work in place: a model is 2–7 KB, and `a + &b` by
-// value moved the sum from the argument's storage to the result's (a
-// fifth of the engine's time was such copies). `a += &b` in the model's
-// code moves nothing.
+// Sums and negation work in place (`+=`, `-=`, `Scalar::neg_assign`): a
+// model is 2–7 KB, and where the caller owns the left operand (a `Dual`'s
+// partials, the product rules' accumulators) nothing is moved; `a + &b`
+// by value is the in-place sum on `a`'s storage, returned.
 impl<const N: usize, const T: usize> Add<&TmN<N, T>> for TmN<N, T> {
     type Output = Self;
     #[inline]
