@@ -232,7 +232,7 @@ impl Delta {
         let pbar: [f64; 9] = core::array::from_fn(|j| if j < 6 { pv[j].mid() } else { 0.0 });
         let pabs = pbar.map(f64::abs);
         let pb = V9::from_column_slice(&pbar);
-        let fround = mul_up(&(bh.a0.abs() + bh.sum_abs_ai()), &pabs);
+        let fround = mul_up(&(bh.a0.abs() + hs.b_sai), &pabs);
         let fr = mul_up(&(bh.r + db), &pabs);
         let cr: [f64; 9] = core::array::from_fn(|i| up(fr[i] + 2.0 * ERR * fround[i]));
         // Its integral along the flight's flow (module doc): with `Φ_d(t1,
@@ -272,7 +272,8 @@ impl Delta {
             up(row * (1.0 + 1e-12))
         });
         let dmag: [f64; 9] = core::array::from_fn(|i| up(self.d0[i].abs() + dabs[i]));
-        let sai = m.sum_abs_ai();
+        // (`m`'s `ai` are the hover's, mirrored: the same magnitudes.)
+        let sai = hs.m_sai;
         let quad = mul_up(&sai, &dabs);
         let wrap = mul_up(&m.r, &dmag);
         let hv = |v: &[f64; 9]| v.map(|x| up(x * h));
@@ -328,6 +329,11 @@ pub(crate) struct HoverStep {
     pub(crate) rec: FlowRecord,
     pub(crate) b: AffM,
     curv: Curvature,
+    /// `Σ|ai|` of `rec.m` and of `b`: a mirror flips signs only, so every
+    /// flight and mirrored piece shares them (each flight's step summed
+    /// them again, 8% of `Delta::step`).
+    m_sai: M9,
+    b_sai: M9,
 }
 
 /// How far a flight's difference may be from the hover (relative to the
@@ -469,7 +475,14 @@ impl HoverStep {
         // 5.5–5.7 s).
         let b = forcing_of(p, &ff.b, &rec)?;
         let curv = Curvature::over(p, &rec.dev, guard, ff)?;
-        Some(HoverStep { rec, b, curv })
+        let (m_sai, b_sai) = (rec.m.sum_abs_ai(), b.sum_abs_ai());
+        Some(HoverStep {
+            rec,
+            b,
+            curv,
+            m_sai,
+            b_sai,
+        })
     }
 }
 
