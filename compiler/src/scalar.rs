@@ -329,23 +329,11 @@ impl<S: Scalar> Sub<&Dual<S>> for Dual<S> {
         self
     }
 }
-impl<S: Scalar> Dual<S> {
-    /// `self ← −self`, partial by partial.
-    #[inline]
-    fn negate(&mut self) {
-        for (j, x) in self.d.iter_mut().enumerate() {
-            if has(self.nz, j) {
-                x.neg_assign();
-            }
-        }
-        self.v.neg_assign();
-    }
-}
 impl<S: Scalar> Neg for Dual<S> {
     type Output = Self;
     #[inline]
     fn neg(mut self) -> Self {
-        self.negate();
+        self.neg_assign();
         self
     }
 }
@@ -421,9 +409,15 @@ pub struct DualPrep<S: Scalar> {
 
 impl<S: Scalar> Scalar for Dual<S> {
     type Prep = DualPrep<S>;
+    /// Partial by partial.
     #[inline]
     fn neg_assign(&mut self) {
-        self.negate();
+        for (j, x) in self.d.iter_mut().enumerate() {
+            if has(self.nz, j) {
+                x.neg_assign();
+            }
+        }
+        self.v.neg_assign();
     }
     #[inline]
     fn prep(&self) -> DualPrep<S> {

@@ -898,15 +898,6 @@ impl<const N: usize, const T: usize> TmN<N, T> {
         let r = if sign < 0.0 { -o.r } else { o.r };
         self.r = self.r + r + Iv::sym(up(a * ERR) + TINY);
     }
-
-    /// `self ← −self` (exact).
-    #[inline]
-    fn negate(&mut self) {
-        for x in self.c[..nm(self.d) * T].iter_mut() {
-            *x = -*x;
-        }
-        self.r = -self.r;
-    }
 }
 
 impl<const N: usize, const T: usize> Sub<&TmN<N, T>> for TmN<N, T> {
@@ -922,7 +913,7 @@ impl<const N: usize, const T: usize> Neg for TmN<N, T> {
     type Output = Self;
     #[inline]
     fn neg(mut self) -> Self {
-        self.negate();
+        self.neg_assign();
         self
     }
 }
@@ -1200,8 +1191,12 @@ impl<const N: usize, const T: usize> Scalar for TmN<N, T> {
     fn scale(self, c: f64) -> Self {
         self.scaled(c)
     }
+    /// Exact.
     fn neg_assign(&mut self) {
-        self.negate();
+        for x in self.c[..nm(self.d) * T].iter_mut() {
+            *x = -*x;
+        }
+        self.r = -self.r;
     }
 }
 
@@ -1326,7 +1321,7 @@ impl<const N: usize> Neg for Guess<N> {
     type Output = Self;
     #[inline]
     fn neg(mut self) -> Self {
-        self.0.scale_coefs(-1.0);
+        self.neg_assign();
         self
     }
 }
