@@ -155,14 +155,17 @@ impl Delta {
 
     /// The difference at the end of the hover's step `hs`, from this one
     /// at its start, for the piece that is `hs`'s mirrored by the signs
-    /// `s` (module doc). `None` if some bound fails (the flight cannot take
-    /// the opening past the step's start).
+    /// `s` (module doc); `rf_iv` is the flight's reference over the step
+    /// (`reach::reference_over`: the same for every piece, so computed
+    /// once per flight and step). `None` if some bound fails (the flight
+    /// cannot take the opening past the step's start).
     #[inline]
     pub(crate) fn step(
         &self,
         prob: &FlightProblem,
         hs: &HoverStep,
         s: &[f64; 9],
+        rf_iv: &RefPoint<Iv>,
     ) -> Option<(Delta, DeltaStep)> {
         let p = &prob.params;
         let r = &hs.rec;
@@ -176,7 +179,6 @@ impl Delta {
         if !hover.iter().all(|v| v.is_finite()) {
             return None;
         }
-        let rf_iv = reach::reference_over(p, &prob.leg, Iv::new(t0, t1));
         let pv: [Iv; 6] = core::array::from_fn(|j| {
             if j < 3 {
                 rf_iv.ff.acc[j]
@@ -188,7 +190,27 @@ impl Delta {
         let p_capped = (0..6).all(|j| pv[j].mag() <= P_CAP[j]);
         let pmag: [f64; 9] = core::array::from_fn(|j| if j < 6 { pv[j].mag() } else { 0.0 });
         let beta = p_capped.then(|| mul_up(&hs.curv.dp, &pmag));
-        let (over, _, jac_iv) = opening::delta_step(p, &rf_iv, &hover, &self.mag(), t0, t1, beta)?;
+        // Within the p cap, the hover's Jacobian over its box grown by
+        // `U_CAP` holds the flight's (mirrored: `S J S`).
+        let limit: [f64; 9] = core::array::from_fn(|k| U_CAP * prob.guard[k]);
+        let shared = p_capped.then(|| {
+            let j = &hs.curv.jac;
+            let flip = |x: Iv, neg: bool| if neg { Iv::new(-x.hi, -x.lo) } else { x };
+            let m: [[Iv; 9]; 9] = core::array::from_fn(|i| {
+                core::array::from_fn(|k| flip(j[i][k], s[i] * s[k] < 0.0))
+            });
+            m
+        });
+        let (over, _, jac_iv) = opening::delta_step_in(
+            p,
+            rf_iv,
+            &hover,
+            &self.mag(),
+            t0,
+            t1,
+            beta,
+            shared.as_ref().map(|j| (j, &limit)),
+        )?;
         // Every segment e_h + σ δ over the step lies in `around` (and in
         // the box of `jac_iv`, which holds it).
         let around: [Iv; 9] = core::array::from_fn(|i| hover[i] + Iv::sym(over[i]));
@@ -315,7 +337,7 @@ impl Delta {
             DeltaStep {
                 over,
                 hover,
-                rf: rf_iv,
+                rf: *rf_iv,
                 first: (jc, wm),
             },
         ))
@@ -355,6 +377,10 @@ struct Curvature {
     pe: [[[f64; 6]; 9]; 9],
     pp: [[[f64; 6]; 6]; 9],
     dp: M9,
+    /// `D_e G` over the same boxes (the first evaluation's inner
+    /// partials): every Jacobian of a flight within the caps, for its
+    /// a-priori bound (`opening::delta_step_in`).
+    jac: [[Iv; 9]; 9],
 }
 
 /// What [`HoverStep::of`] evaluates of the feed-forward, which depends on
@@ -410,6 +436,7 @@ impl Curvature {
         let ee = core::array::from_fn(|i| {
             core::array::from_fn(|j| core::array::from_fn(|k| g[i].d[k].d[j].mag()))
         });
+        let jac = core::array::from_fn(|i| g[i].v.d);
         let e_inner: [D2; 9] = core::array::from_fn(|k| D2::konst(Dual::var(eb[k], k)));
         let g = model::deviation_field(p, &ff.pe, &e_inner);
         let pe = core::array::from_fn(|i| {
@@ -421,7 +448,13 @@ impl Curvature {
             core::array::from_fn(|j| core::array::from_fn(|m| g[i].d[m].d[j].mag()))
         });
         let dp = M9::from_fn(|i, j| if j < 6 { g[i].v.d[j].mag() } else { 0.0 });
-        let c = Curvature { ee, pe, pp, dp };
+        let c = Curvature {
+            ee,
+            pe,
+            pp,
+            dp,
+            jac,
+        };
         let finite =
             c.ee.iter()
                 .flatten()
@@ -429,7 +462,8 @@ impl Curvature {
                 .chain(c.pe.iter().flatten().flatten())
                 .chain(c.pp.iter().flatten().flatten())
                 .chain(c.dp.iter())
-                .all(|x| x.is_finite());
+                .all(|x| x.is_finite())
+                && c.jac.iter().flatten().all(|x| x.is_finite());
         finite.then_some(c)
     }
 

@@ -94,6 +94,26 @@ pub struct Opening {
     /// Every step's flow of each piece run, up to the last mark
     /// (`delta`).
     flows: Vec<Vec<HoverStep>>,
+    /// The distinct `(t0, t1)` of those steps, ascending ([`FlightRefs`]).
+    step_times: Vec<(f64, f64)>,
+}
+
+/// A flight's reference over each of the hover's step times
+/// (`Opening::step_times`): every piece's difference needs it at the
+/// same few dozen steps, and it cost 4% of each of them.
+struct FlightRefs<'a> {
+    times: &'a [(f64, f64)],
+    refs: Vec<RefPoint<Iv>>,
+}
+
+impl FlightRefs<'_> {
+    fn over(&self, t0: f64, t1: f64) -> Option<&RefPoint<Iv>> {
+        let i = self
+            .times
+            .binary_search_by(|&(a, b)| a.total_cmp(&t0).then(b.total_cmp(&t1)))
+            .ok()?;
+        self.refs.get(i)
+    }
 }
 
 /// One piece of the tiling (`split::tiling`) of `Grd(origin)`.
@@ -253,6 +273,13 @@ impl Opening {
             flows.push(fl);
             states.push(st);
         }
+        let mut step_times: Vec<(f64, f64)> = flows
+            .iter()
+            .flatten()
+            .map(|hs| (hs.rec.t0, hs.rec.t1))
+            .collect();
+        step_times.sort_by(|x, y| x.0.total_cmp(&y.0).then(x.1.total_cmp(&y.1)));
+        step_times.dedup();
         let mut pieces = Vec::with_capacity(tiles.len());
         for ((b, path), (i, sg)) in tiles.into_iter().zip(map) {
             let source = sources.binary_search(&i).ok()?;
@@ -272,7 +299,21 @@ impl Opening {
             pieces,
             states,
             flows,
+            step_times,
         })
+    }
+
+    /// The flight's reference over every step time of the hover's pieces.
+    fn refs_for(&self, prob: &FlightProblem) -> FlightRefs<'_> {
+        let refs = self
+            .step_times
+            .iter()
+            .map(|&(t0, t1)| reach::reference_over(&prob.params, &prob.leg, Iv::new(t0, t1)))
+            .collect();
+        FlightRefs {
+            times: &self.step_times,
+            refs,
+        }
     }
 
     /// The opening for the flight `prob` (same model, guard and
@@ -348,8 +389,9 @@ impl Opening {
         // first piece.)
         let mut feasible = allowed.clone();
         let mut runs: Vec<DeltaRun> = Vec::with_capacity(chosen.len());
+        let refs = self.refs_for(prob);
         for &i in &chosen {
-            let r = self.delta_run(prob, i, latest);
+            let r = self.delta_run(prob, &refs, i, latest);
             feasible.retain(|&(m, max)| r.rel.get(m).is_some_and(|&x| x <= max));
             if feasible.is_empty() {
                 return None;
@@ -363,7 +405,7 @@ impl Opening {
             // (An earlier mark than the run's: run again to there.)
             let r = match r.at {
                 Some((at, _)) if at == m => r,
-                _ => self.delta_run(prob, i, m),
+                _ => self.delta_run(prob, &refs, i, m),
             };
             let (_, dl) = r.at.as_ref()?;
             let pc = &self.pieces[i];
@@ -441,12 +483,18 @@ impl Opening {
         /// The flight's difference from the hover along piece `i`, up to
         /// mark `upto` or as far as its bounds hold, and the flight's tube
         /// there. (Its steps are 9×9 products and sums: `crate::simd`.)
-        fn delta_run(&self, prob: &FlightProblem, i: usize, upto: usize) -> DeltaRun
+        fn delta_run(&self, prob: &FlightProblem, refs: &FlightRefs, i: usize, upto: usize) -> DeltaRun
             => delta_run_avx2, delta_run_body;
     }
 
     #[inline(always)]
-    fn delta_run_body(&self, prob: &FlightProblem, i: usize, upto: usize) -> DeltaRun {
+    fn delta_run_body(
+        &self,
+        prob: &FlightProblem,
+        refs: &FlightRefs,
+        i: usize,
+        upto: usize,
+    ) -> DeltaRun {
         let pc = &self.pieces[i];
         let mut out = DeltaRun {
             rel: Vec::new(),
@@ -458,7 +506,10 @@ impl Opening {
         let mut next_mark = 0;
         for hs in &self.flows[pc.source] {
             let r = &hs.rec;
-            let Some((nd, ds)) = dl.step(prob, hs, &pc.sign) else {
+            let Some(rf) = refs.over(r.t0, r.t1) else {
+                break;
+            };
+            let Some((nd, ds)) = dl.step(prob, hs, &pc.sign, rf) else {
                 break;
             };
             let xr = model::reference_state(&ds.rf);
@@ -656,16 +707,33 @@ pub(crate) fn delta_step(
     t1: f64,
     beta: Option<[f64; 9]>,
 ) -> Option<StepBound> {
+    delta_step_in(p, rf, e, u0, t0, t1, beta, None)
+}
+
+/// [`delta_step`], with `shared = (J, Ū)` if `J` holds every Jacobian of
+/// the flight over `e + [−Ū, Ū]` (`delta`: the hover's, within the caps):
+/// then one bound from `J` serves if it lies strictly inside `Ū`, and only
+/// otherwise is the Jacobian evaluated over the boxes of its own.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn delta_step_in(
+    p: &Params,
+    rf: &RefPoint<Iv>,
+    e: &[Iv; 9],
+    u0: &[f64; 9],
+    t0: f64,
+    t1: f64,
+    beta: Option<[f64; 9]>,
+    shared: Option<(&[[Iv; 9]; 9], &[f64; 9])>,
+) -> Option<StepBound> {
     let beta = match beta {
         Some(b) => b,
         None => forcing(p, rf, e)?.map(|b| b.mag()),
     };
     let (h_lo, h_hi) = ((t1 - t0).next_down().max(0.0), (t1 - t0).next_up());
     let base: [f64; 9] = core::array::from_fn(|i| up(u0[i] + up(h_hi * beta[i])));
-    let mut ubar: [f64; 9] = core::array::from_fn(|i| 2.0 * base[i] + 1e-300);
-    for _ in 0..12 {
-        let s: [Iv; 9] = core::array::from_fn(|i| e[i] + Iv::sym(ubar[i]));
-        let j = reach::jacobian_iv(p, rf, &s);
+    // The bounds over the step and at its end from `j` (they hold if the
+    // first is strictly inside a box over which `j` holds).
+    let from = |j: &[[Iv; 9]; 9]| -> Option<([f64; 9], [f64; 9])> {
         let a = M9::from_fn(|i, k| if i == k { j[i][i].hi } else { j[i][k].mag() });
         if !a.iter().all(|x| x.is_finite()) {
             return None;
@@ -688,12 +756,27 @@ pub(crate) fn delta_step(
         let ex = M9::identity() + tm::exp_minus_identity(&nh, norm);
         let mul = |v: &[f64; 9]| mul_up(&ex, v);
         let over = mul(&base);
-        if (0..9).all(|i| over[i] < ubar[i]) {
-            // e^{−c h} ≤ exp(−c h_lo), libm's exp within an ulp or two.
-            let decay = ((-(c * h_lo).next_down()).exp() * (1.0 + 1e-13)).min(1.0);
-            let grown = mul(u0);
-            let forced = mul(&beta);
-            let end = core::array::from_fn(|i| up(decay * grown[i] + up(h_hi * forced[i])));
+        // e^{−c h} ≤ exp(−c h_lo), libm's exp within an ulp or two.
+        let decay = ((-(c * h_lo).next_down()).exp() * (1.0 + 1e-13)).min(1.0);
+        let grown = mul(u0);
+        let forced = mul(&beta);
+        let end = core::array::from_fn(|i| up(decay * grown[i] + up(h_hi * forced[i])));
+        Some((over, end))
+    };
+    let inside = |over: &[f64; 9], ubar: &[f64; 9]| (0..9).all(|i| over[i] < ubar[i]);
+    if let Some((j, ubar)) = shared {
+        if let Some((over, end)) = from(j) {
+            if inside(&over, ubar) {
+                return Some((over, end, *j));
+            }
+        }
+    }
+    let mut ubar: [f64; 9] = core::array::from_fn(|i| 2.0 * base[i] + 1e-300);
+    for _ in 0..12 {
+        let s: [Iv; 9] = core::array::from_fn(|i| e[i] + Iv::sym(ubar[i]));
+        let j = reach::jacobian_iv(p, rf, &s);
+        let (over, end) = from(&j)?;
+        if inside(&over, &ubar) {
             return Some((over, end, j));
         }
         ubar = core::array::from_fn(|i| 2.0 * over[i].max(ubar[i]));
@@ -745,6 +828,7 @@ mod tests {
             pieces,
             states: Vec::new(),
             flows: Vec::new(),
+            step_times: Vec::new(),
         }
     }
 
@@ -906,18 +990,23 @@ mod tests {
             let pc = &o.pieces[i];
             let hs = &o.flows[pc.source];
             let last = o.marks.len() - 1;
-            let r = o.delta_run(&prob, i, last);
+            let r = o.delta_run(&prob, &o.refs_for(&prob), i, last);
             assert_eq!(
                 r.at.as_ref().map(|a| a.0),
                 Some(last),
                 "the difference is bounded throughout"
             );
-            // The difference after each step, along the same steps.
+            // The difference after each step, along the same steps, and its
+            // a-priori bound over each (`DeltaStep::over`).
             let mut deltas = Vec::with_capacity(hs.len());
+            let mut overs = Vec::with_capacity(hs.len());
             let mut dl = Delta::zero();
             for h in hs {
-                dl = dl.step(&prob, h, &pc.sign).unwrap().0;
+                let rf = reach::reference_over(&p, &prob.leg, Iv::new(h.rec.t0, h.rec.t1));
+                let (next, ds) = dl.step(&prob, h, &pc.sign, &rf).unwrap();
+                dl = next;
                 deltas.push(dl.clone());
+                overs.push(ds.over);
             }
             assert_eq!(deltas.len(), r.steps.len());
             // The source piece's box: ξ of a state of this piece.
@@ -939,9 +1028,29 @@ mod tests {
                     let (mut worst, mut share) = (0.0f64, 0.0f64);
                     for (k, h) in hs.iter().enumerate() {
                         let (t0, t1) = (h.rec.t0, h.rec.t1);
-                        let n = ((t1 - t0) / 1e-3).ceil() as usize;
-                        xh = simulate(&p, &hover.leg, xh, t0, t1, n, |_, _| {});
-                        xd = simulate(&p, &prob.leg, xd, t0, t1, n, |_, _| {});
+                        // Four parts, the difference within the step's
+                        // a-priori bound at the end of each.
+                        let mut ta = t0;
+                        for q in 1..=4 {
+                            let tb = if q == 4 {
+                                t1
+                            } else {
+                                t0 + (t1 - t0) * q as f64 / 4.0
+                            };
+                            let n = ((tb - ta) / 1e-3).ceil().max(1.0) as usize;
+                            xh = simulate(&p, &hover.leg, xh, ta, tb, n, |_, _| {});
+                            xd = simulate(&p, &prob.leg, xd, ta, tb, n, |_, _| {});
+                            let (eh, ed) = (dev(&hover.leg, tb, &xh), dev(&prob.leg, tb, &xd));
+                            for c in 0..9 {
+                                let d = (ed[c] - eh[c]).abs();
+                                assert!(
+                                    d <= overs[k][c] * (1.0 + 1e-9) + 1e-12,
+                                    "t {tb}: |δ_{c}| = {d:e} > the step's bound {:e}",
+                                    overs[k][c]
+                                );
+                            }
+                            ta = tb;
+                        }
                         let (eh, ed) = (dev(&hover.leg, t1, &xh), dev(&prob.leg, t1, &xd));
                         let dl = &deltas[k];
                         let step = &r.steps[k];
@@ -1006,7 +1115,9 @@ mod tests {
             let mut dl = Delta::zero();
             let mut firsts = Vec::new();
             for hs in &o.flows[pc.source] {
-                let (next, ds) = dl.step(&prob, hs, &pc.sign).unwrap();
+                let rf =
+                    reach::reference_over(&prob.params, &prob.leg, Iv::new(hs.rec.t0, hs.rec.t1));
+                let (next, ds) = dl.step(&prob, hs, &pc.sign, &rf).unwrap();
                 firsts.push((hs.rec.t0, hs.rec.t1, ds.first));
                 dl = next;
             }
