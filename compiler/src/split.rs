@@ -212,8 +212,15 @@ pub struct SplitConfig {
 /// far below 1.5; the other 15 flights bit-identical); at 0.15 it took
 /// the mark at 0.22 s with 1.25% and ran 64 pieces from there, and with a
 /// `part` of 0.04 the mark at 0.30 s (1.218 m). Taking the whole with
-/// 73%, `(1, 0)` cuts 528 pieces (1.898 m). Measured before that, with a
-/// box bound on the difference:
+/// 73%, `(1, 0)` cuts 528 pieces (1.898 m). `part` is 0.03 since session
+/// 20: `(0, 1)` and `(1, 0)` take the mark at 0.22 s (zonotopes of 2.9% and
+/// 2.2% of the guard) and run their own 32 pieces from there, which are
+/// most of their cost (callgrind, `tm_split … all 1000`: 59.84e9 → 56.58e9
+/// instructions for the 16 flights, −5.4%; their widest half-widths 1.194
+/// → 1.228 m and 1.238 → 1.273 m, +2.8%; the other 14 flights
+/// bit-identical). At 0.07 they take the mark at 0.30 s, which costs more
+/// (`(0, 1)` with the opening: 16.54e9 → 16.98e9) and is wider (1.272 m).
+/// Measured before that, with a box bound on the difference:
 ///
 /// Measured on the 16 flights of a 4×4 build at MODEL.md's guard
 /// (`tm_split`, two at a time): taking over at marks before 0.2 s saves
@@ -306,7 +313,7 @@ impl Default for SplitConfig {
             frame_merges: true,
             share_opening: Some(ShareOpening {
                 from: 0.2,
-                part: 0.015,
+                part: 0.03,
                 whole: 0.25,
             }),
         }

@@ -386,7 +386,9 @@ fn split_tubes_contain_sampled_flights() {
 /// images of the hover's), (0, 2) at its end with the pieces of its own
 /// half of the box, (2, 1) at an earlier mark when the difference's
 /// zonotope may be at most 1% of the guard at the end (the rest of the
-/// way on its own pieces); sampled flights stay in their tubes.
+/// way on its own pieces), and (0, 1) at an early mark by default (its
+/// difference is far too large at the end); sampled flights stay in
+/// their tubes.
 #[test]
 fn opened_tubes_contain_sampled_flights() {
     use shieldc::opening::Opening;
@@ -405,6 +407,7 @@ fn opened_tubes_contain_sampled_flights() {
         // The largest difference taken whole (19.6% of the guard).
         ([1, 1], share.whole, true, 1, 505),
         ([2, 1], 0.01, false, 1, 504),
+        ([0, 1], share.whole, false, 2, 506),
     ] {
         let prob = flight_problem(&spec, d);
         let split_cfg = SplitConfig {
