@@ -244,7 +244,13 @@ pub struct ShareOpening {
 /// that bound is at most `cubic` of the guard in every component. Once the
 /// loop has contracted the set its cubic terms are small, and a step at
 /// order 2 costs a fraction of one at order 3. Soundness does not depend
-/// on it (the lowered set holds the set).
+/// on it (the lowered set holds the set). `cubic` is 0.05 since session
+/// 20 (0.02 before): the framed wholes then go on at order 2 from 1.0 s
+/// (their cubic terms are at most 3.5% of the guard there) instead of
+/// 1.5 s, for the same tubes to 1 mm (4×4 at MODEL.md's guard, callgrind,
+/// `tm_split … all 1000`: 56.58e9 → 54.94e9 instructions, −2.9%; before
+/// the axis flights took the opening at 0.22 s it gained nothing, 61.03e9
+/// → 61.06e9, their framed sets cut more).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Lower {
     pub from: f64,
@@ -307,7 +313,7 @@ impl Default for SplitConfig {
             handoff: Some((2.0, 0.5)),
             lower: Some(Lower {
                 from: 1.0,
-                cubic: 0.02,
+                cubic: 0.05,
                 jacobian_order: 1,
             }),
             frame_merges: true,
