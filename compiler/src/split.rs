@@ -262,14 +262,19 @@ pub struct Lower {
 /// whole, a merged set: `run_to_end`) steps over `stride` grid intervals
 /// at a time (halved where a step is refused), with the accuracy control
 /// `TmConfig::max_step_norm` raised to `step_norm`. The widest part of a
-/// tube comes before 1 s, where the step and its control stay as they
-/// are: raising the control there widens every tube (3–4% at 1.2, 11–30%
-/// at 1.5), and from the reframing at 0.5 s on it makes `(1, 0)`'s framed
-/// set fail and be cut (from 0.75 s it saves `(1, 0)` 24 of 323 steps and
-/// changes no other flight). Once the loop has contracted
-/// the set, longer steps cost no measurable tightness. Soundness does
-/// not depend on it (`tm::try_step` caps the norm at what its bounds hold
-/// for; the tube's steps are as sound at any length).
+/// tube comes before 1 s; raising the control for every step there widens
+/// every tube (3–4% at 1.2, 11–30% at 1.5). For the sets run to the end
+/// alone, from the reframing at 0.5 s on, it once made `(1, 0)`'s framed
+/// set fail and be cut; it no longer does (session 20: every flight takes
+/// the shared opening, the framed wholes go on at order 2 from 1.0 s), so
+/// `from` is the reframing's 0.5 s: the framed wholes step 0.03 s from there, every
+/// flight's widest half-width the same to 1 mm (the hover's 1.160 →
+/// 1.153 m), and the 16 flights of a 4×4 build at MODEL.md's guard take
+/// 54.94e9 → 53.27e9 instructions (−3.0%; from 0.75 s 54.63e9). Once the
+/// loop has contracted the set, longer steps cost no measurable
+/// tightness. Soundness does not depend on it (`tm::try_step` caps the
+/// norm at what its bounds hold for; the tube's steps are as sound at any
+/// length).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Late {
     pub from: f64,
@@ -305,7 +310,7 @@ impl Default for SplitConfig {
             reframe_at: Some(0.5),
             step: 0.015,
             late: Some(Late {
-                from: 1.0,
+                from: 0.5,
                 stride: 2,
                 step_norm: 1.5,
                 dyson_terms: 6,
