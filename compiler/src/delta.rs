@@ -23,8 +23,9 @@
 //! b(t)` with
 //!
 //! * `J_d = ∫₀¹ D_e G(e_h + σ δ, p_d) dσ`, once an a-priori bound `|δ| ≤
-//!   Ū` over the step holds (`opening::delta_step`, from the bound at
-//!   `t0`);
+//!   Ū` over the step holds (`opening::delta_step_in`, from the bound at
+//!   `t0`; within the caps from the hover's Jacobian over its box grown by
+//!   [`U_CAP`], shared by every flight, `Curvature::jac`);
 //! * `b = G(e_h, p_d) − G(e_h, 0) = B p_d`, `B = ∫₀¹ D_p G(e_h, σ p_d) dσ`
 //!   (`p = (acc, jerk)`; the hover has `p = 0`).
 //!
