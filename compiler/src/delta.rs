@@ -23,7 +23,7 @@
 //! b(t)` with
 //!
 //! * `J_d = ∫₀¹ D_e G(e_h + σ δ, p_d) dσ`, once an a-priori bound `|δ| ≤
-//!   Ū` over the step holds (`opening::delta_step_in`, from the bound at
+//!   Ū` over the step holds (`opening::delta_step`, from the bound at
 //!   `t0`; within the caps from the hover's Jacobian over its box grown by
 //!   [`U_CAP`], shared by every flight, `Curvature::jac`);
 //! * `b = G(e_h, p_d) − G(e_h, 0) = B p_d`, `B = ∫₀¹ D_p G(e_h, σ p_d) dσ`
@@ -194,15 +194,13 @@ impl Delta {
         // Within the p cap, the hover's Jacobian over its box grown by
         // `U_CAP` holds the flight's (mirrored: `S J S`).
         let limit: [f64; 9] = core::array::from_fn(|k| U_CAP * prob.guard[k]);
-        let shared = p_capped.then(|| {
+        let shared: Option<[[Iv; 9]; 9]> = p_capped.then(|| {
             let j = &hs.curv.jac;
-            let flip = |x: Iv, neg: bool| if neg { Iv::new(-x.hi, -x.lo) } else { x };
-            let m: [[Iv; 9]; 9] = core::array::from_fn(|i| {
-                core::array::from_fn(|k| flip(j[i][k], s[i] * s[k] < 0.0))
-            });
-            m
+            core::array::from_fn(|i| {
+                core::array::from_fn(|k| if s[i] * s[k] < 0.0 { -j[i][k] } else { j[i][k] })
+            })
         });
-        let (over, _, jac_iv) = opening::delta_step_in(
+        let (over, _, jac_iv) = opening::delta_step(
             p,
             rf_iv,
             &hover,
@@ -380,7 +378,7 @@ struct Curvature {
     dp: M9,
     /// `D_e G` over the same boxes (the first evaluation's inner
     /// partials): every Jacobian of a flight within the caps, for its
-    /// a-priori bound (`opening::delta_step_in`).
+    /// a-priori bound (`opening::delta_step`).
     jac: [[Iv; 9]; 9],
 }
 

@@ -638,7 +638,7 @@ fn flight_steps(
     let mut out = Vec::with_capacity(n);
     for &(t0, t1, e) in hover.iter().take(n) {
         let rf = reach::reference_over(p, &prob.leg, Iv::new(t0, t1));
-        let Some((over, end, _)) = delta_step(p, &rf, &e, &u, t0, t1, None) else {
+        let Some((over, end, _)) = delta_step(p, &rf, &e, &u, t0, t1, None, None) else {
             break;
         };
         let xr = model::reference_state(&rf);
@@ -697,25 +697,13 @@ pub(crate) type StepBound = ([f64; 9], [f64; 9], [[Iv; 9]; 9]);
 /// bound over `[t0, t1]`, the one at `t1` and the interval Jacobian over
 /// a box holding `e` grown by the first (it validated it); `rf` is the
 /// flight's reference over the step, `e` the hover's deviations, and
-/// `beta`, if given, a bound on `|b|` there (otherwise computed).
-pub(crate) fn delta_step(
-    p: &Params,
-    rf: &RefPoint<Iv>,
-    e: &[Iv; 9],
-    u0: &[f64; 9],
-    t0: f64,
-    t1: f64,
-    beta: Option<[f64; 9]>,
-) -> Option<StepBound> {
-    delta_step_in(p, rf, e, u0, t0, t1, beta, None)
-}
-
-/// [`delta_step`], with `shared = (J, Ū)` if `J` holds every Jacobian of
-/// the flight over `e + [−Ū, Ū]` (`delta`: the hover's, within the caps):
-/// then one bound from `J` serves if it lies strictly inside `Ū`, and only
-/// otherwise is the Jacobian evaluated over the boxes of its own.
+/// `beta`, if given, a bound on `|b|` there (otherwise computed). With
+/// `shared = (J, Ū)`, where `J` holds every Jacobian of the flight over
+/// `e + [−Ū, Ū]` (`delta`: the hover's, within the caps), one bound from
+/// `J` serves if it lies strictly inside `Ū`; only otherwise is the
+/// Jacobian evaluated over boxes of its own.
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn delta_step_in(
+pub(crate) fn delta_step(
     p: &Params,
     rf: &RefPoint<Iv>,
     e: &[Iv; 9],
