@@ -391,7 +391,9 @@ impl Opening {
         let mut runs: Vec<DeltaRun> = Vec::with_capacity(chosen.len());
         let refs = self.refs_for(prob);
         for &i in &chosen {
-            let r = self.delta_run(prob, &refs, i, latest);
+            // Only as far as the latest mark still open to every piece
+            // (`allowed` is latest first): past it, no mark can serve.
+            let r = self.delta_run(prob, &refs, i, feasible[0].0);
             feasible.retain(|&(m, max)| r.rel.get(m).is_some_and(|&x| x <= max));
             if feasible.is_empty() {
                 return None;
