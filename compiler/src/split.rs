@@ -132,6 +132,17 @@ pub struct SplitConfig {
     /// hull of their enclosures), earliest first; only those before `T(d)`
     /// are tried. Once the set has contracted, one model carries it on
     /// much more cheaply than the pieces.
+    ///
+    /// Since the reframing, they matter where the framed whole fails on
+    /// its way to the end (at 4×4 and MODEL.md's guard: `(0, 1)`, `(1, 0)`
+    /// and `(1, 1)`, diverging at 1.7–2.0 s): it is then run again, at
+    /// order 3 and the grid's own step, to the next of these times, and
+    /// restarted there in a new frame. At 1.25 s that run is half as long
+    /// as to 2.0 s, for the same tubes to 1 mm (session 21, callgrind,
+    /// flight and opening: `(0, 1)` 17.52e9 → 17.20e9 instructions,
+    /// `(1, 0)` 17.50e9 → 17.15e9, `(1, 1)` 10.70e9 → 10.22e9; the other
+    /// 13 flights bit-identical). At 1.0 s the restarted box wraps more:
+    /// `(1, 1)` 1.324 → 1.387 m wide for no fewer order-3 steps.
     pub merge_at: [f64; 4],
     /// When to merge subtrees of pieces where the whole cannot be merged.
     pub group_merge: GroupMerge,
@@ -304,7 +315,7 @@ impl Default for SplitConfig {
     fn default() -> Self {
         SplitConfig {
             max_pieces: 1,
-            merge_at: [2.0, 2.5, 3.0, 4.0],
+            merge_at: [1.25, 1.5, 2.0, 3.0],
             group_merge: GroupMerge::Always,
             initial_pieces: 64,
             reframe_at: Some(0.5),
