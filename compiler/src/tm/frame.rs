@@ -92,41 +92,36 @@ fn residual_matrix(b: &M9, c: &M9) -> M9 {
 }
 
 /// Half-widths of the box of `C S z` over the error zonotope `z` (for
-/// every `ξ`), `S = diag(signs)`.
-fn zonotope_image(gens: &[AGen], c: &M9, signs: &[f64; 9]) -> [f64; 9] {
+/// every `ξ`), `S = diag(signs)`; `mags ≥ Σ_g (|g| + |G| 1)` over its
+/// generators (`affine::hull`, the same for every image).
+fn zonotope_image(gens: &[AGen], c: &M9, signs: &[f64; 9], mags: &[f64; 9]) -> [f64; 9] {
     let cs = M9::from_fn(|i, j| c[(i, j)] * signs[j]);
-    let ca = c.abs();
     let mut out = [0.0f64; 9];
     for g in gens {
         let gv = nalgebra::SVector::<f64, 9>::from_column_slice(&g.g);
         let v = cs * gv;
         let w = cs * g.gx;
-        let va = ca * gv.abs();
-        let wa = ca * g.gx.abs();
         for k in 0..9 {
-            let exact = v[k].abs() + w.row(k).abs().sum();
-            let rounding = (va[k] + wa.row(k).sum()) * ERR;
-            out[k] += exact + rounding;
+            out[k] += v[k].abs() + w.row(k).abs().sum();
         }
     }
+    // The products' rounding: at most ERR |C S| (|g| + |G| 1) per
+    // generator (Higham Thm 3.5), and |C S| = |C|: in all, ERR |C| mags
+    // (once per set, not per generator and image).
+    let rounding = c.abs() * nalgebra::SVector::<f64, 9>::from_column_slice(mags);
     let n = gens.len() as f64;
-    out.map(|x| x * (1.0 + ERR * (20.0 + n)) + TINY)
+    core::array::from_fn(|k| (out[k] + rounding[k] * ERR) * (1.0 + ERR * (20.0 + n)) + TINY)
 }
 
-/// Encloses `C (S P(ξ) − c)` over `ξ` (one interval per component of `η`).
+/// Encloses `C (S P(ξ) − c)` over `ξ` (one interval per component of `η`):
+/// row `k` is `Σ_j (C_kj s_j) P_j − Σ_j C_kj c_j`.
 fn poly_image(poly: &[Tm; 9], c_vec: &[f64; 9], c: &M9, signs: &[f64; 9]) -> [Iv; 9] {
-    let shifted: [Tm; 9] = core::array::from_fn(|j| {
-        let pj = if signs[j] < 0.0 { -poly[j] } else { poly[j] };
-        pj - Tm::constant(c_vec[j])
-    });
     core::array::from_fn(|k| {
-        let mut t = Tm::zero();
-        for (j, s) in shifted.iter().enumerate() {
-            if c[(k, j)] != 0.0 {
-                t = t + s.scale(c[(k, j)]);
-            }
-        }
-        t.range()
+        let a: [f64; 9] = core::array::from_fn(|j| c[(k, j)] * signs[j]);
+        let b = (0..9).fold(Iv::point(0.0), |acc, j| {
+            acc + Iv::point(c[(k, j)]) * Iv::point(c_vec[j])
+        });
+        Tm::combination_range(poly, &a, b)
     })
 }
 
@@ -145,9 +140,10 @@ pub fn restart(
     let mut lo = [f64::INFINITY; 9];
     let mut hi = [f64::NEG_INFINITY; 9];
     for st in sets {
+        let mags = super::affine::hull(&st.gens);
         for s in images {
             let p = poly_image(&st.poly, &centre, c, s);
-            let z = zonotope_image(&st.gens, c, s);
+            let z = zonotope_image(&st.gens, c, s, &mags);
             for k in 0..9 {
                 let e = p[k] + Iv::sym(z[k]);
                 lo[k] = lo[k].min(e.lo);

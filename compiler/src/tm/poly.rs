@@ -531,6 +531,40 @@ impl<const N: usize, const T: usize> TmN<N, T> {
         self.scan(true).3
     }
 
+    /// Encloses `Σ_j a_j P_j − b` over the models' domain (`P_j = ps[j]`,
+    /// doubles `a_j`, an interval `b`): the combination's coefficients in
+    /// one pass, then its range. Why not the models' own sums and scalings:
+    /// each of those copies and rescans a whole model, 81 of them per
+    /// restart image (`tm::frame`); here each coefficient is one dot
+    /// product of ≤ 9 terms, whose rounding is at most `γ_9 Σ_j |a_j|
+    /// |P_j(m)|` (Higham, *Accuracy and Stability of Numerical
+    /// Algorithms*, Thm 3.5), so with `|monomial| ≤ 1` the value's is at
+    /// most `ERR Σ_j |a_j| Σ_m |P_j(m)|` (`ERR ≥ γ_11`; the sum itself,
+    /// ≤ 9·880 terms, rounded up by `SUM`). The remainders combine in
+    /// interval arithmetic.
+    pub fn combination_range(ps: &[Self; 9], a: &[f64; 9], b: Iv) -> Iv {
+        let mut out = Self::zero();
+        out.d = 0;
+        let mut l1 = 0.0f64;
+        let mut rem = Iv::point(0.0);
+        for j in 0..9 {
+            if a[j] == 0.0 {
+                continue;
+            }
+            let p = &ps[j];
+            out.d = out.d.max(p.d);
+            let mut s = 0.0f64;
+            for (o, &x) in out.c.iter_mut().zip(p.live()) {
+                *o += a[j] * x;
+                s += x.abs();
+            }
+            l1 += a[j].abs() * s;
+            rem = rem + Iv::point(a[j]) * p.r;
+        }
+        let round = up(up(l1 * (1.0 + SUM)) * ERR) + TINY;
+        out.poly_range() + rem + Iv::sym(round) - b
+    }
+
     /// One pass over the live coefficients: `Σ_{deg_ξ = d} |c|` for
     /// `d = 0..=DEG`, `Σ_m |c_{m,k}|` per τ power (both rounded up), which
     /// `ξ`-monomial rows are not all zero, and (if `range`) the
@@ -1518,6 +1552,66 @@ mod tests {
     /// bits as the plain ones: dense random models of every order, with
     /// and without `τ`, and sparse ones (zero rows), all in every kernel.
     /// (On a CPU without AVX2 there is nothing to compare.)
+    #[test]
+    fn a_combination_range_holds_the_combination_and_is_no_wider_than_model_sums() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(23);
+        for case in 0..40 {
+            let d = (case % 4) as u8;
+            let tau = case % 2 == 0;
+            let ps: [Tm; 9] = core::array::from_fn(|_| {
+                let mut t = Tm::zero();
+                t.d = d;
+                for m in 0..nm(d) {
+                    for k in 0..=KT {
+                        if k == 0 || tau {
+                            t.c[at::<{ KT + 1 }>(m, k)] = rng.random_range(-2.0..2.0);
+                        }
+                    }
+                }
+                t.r = Iv::new(rng.random_range(-1e-3..0.0), rng.random_range(0.0..1e-3));
+                t
+            });
+            let a: [f64; 9] = core::array::from_fn(|j| {
+                if j == case % 9 {
+                    0.0
+                } else {
+                    rng.random_range(-3.0..3.0)
+                }
+            });
+            let b = Iv::new(0.25, 0.5);
+            let got = Tm::combination_range(&ps, &a, b);
+            // The same by the models' own arithmetic.
+            let mut t = Tm::zero();
+            t.d = d;
+            for j in 0..9 {
+                if a[j] != 0.0 {
+                    t = t + ps[j].scale(a[j]);
+                }
+            }
+            let old = t.range() - b;
+            assert!(
+                got.hi - got.lo <= (old.hi - old.lo) * (1.0 + 1e-12),
+                "case {case}"
+            );
+            for _ in 0..300 {
+                let xi: [f64; NX] = core::array::from_fn(|_| rng.random_range(-1.0..=1.0));
+                let ta = rng.random_range(0.0..=1.0);
+                let v: f64 = (0..9).map(|j| a[j] * ps[j].eval(&xi, ta)).sum();
+                // The remainders' and b's extreme ends.
+                let r_lo: f64 = (0..9)
+                    .map(|j| (a[j] * ps[j].r.lo).min(a[j] * ps[j].r.hi))
+                    .sum();
+                let r_hi: f64 = (0..9)
+                    .map(|j| (a[j] * ps[j].r.lo).max(a[j] * ps[j].r.hi))
+                    .sum();
+                let slack = 1e-9 * (1.0 + v.abs());
+                assert!(v + r_lo - b.hi >= got.lo - slack, "case {case}: below");
+                assert!(v + r_hi - b.lo <= got.hi + slack, "case {case}: above");
+            }
+        }
+    }
+
     #[test]
     fn kernels_are_the_same_bits_with_and_without_avx2() {
         #[cfg(target_arch = "x86_64")]
