@@ -35,7 +35,11 @@ use crate::scalar::Scalar;
 
 /// Steps per second of the frame's RK4 simulations: the frame only guides
 /// the restart (any invertible `B` is sound), so accuracy matters little.
-const SIM_RATE: f64 = 1000.0;
+/// At 250 instead of 1000 (session 21), the 16 flights of a 4×4 build at
+/// MODEL.md's guard take 50.00e9 → 49.49e9 instructions (callgrind), with
+/// every flight's widest half-width the same to 1 mm and the same runs,
+/// cuts and handoffs.
+const SIM_RATE: f64 = 250.0;
 
 /// The secant frame at time `t`: column `j` is half the difference of the
 /// deviations at `t` of the flights from `±guard_j` along component `j`

@@ -553,12 +553,9 @@ impl<const N: usize, const T: usize> TmN<N, T> {
             }
             let p = &ps[j];
             out.d = out.d.max(p.d);
-            let mut s = 0.0f64;
-            for (o, &x) in out.c.iter_mut().zip(p.live()) {
-                *o += a[j] * x;
-                s += x.abs();
-            }
-            l1 += a[j].abs() * s;
+            let live = p.live();
+            axpy(&mut out.c[..live.len()], live, a[j]);
+            l1 += a[j].abs() * abs_sum(live);
             rem = rem + Iv::point(a[j]) * p.r;
         }
         let round = up(up(l1 * (1.0 + SUM)) * ERR) + TINY;
