@@ -51,9 +51,15 @@ impl AffM {
     /// `Σ_i |ai|`.
     #[inline]
     pub(crate) fn sum_abs_ai(&self) -> M9 {
+        // Entry by entry, in the order of `ai` (the same sums as adding
+        // the matrices `|ai|`), without a temporary matrix per term: it
+        // was 3% of a 4×4 build's instructions at MODEL.md's guard.
         let mut s = M9::zeros();
+        let out = s.as_mut_slice();
         for a in &self.ai {
-            s += a.abs();
+            for (o, x) in out.iter_mut().zip(a.as_slice()) {
+                *o += x.abs();
+            }
         }
         s
     }
