@@ -184,9 +184,15 @@ impl AGen {
     }
     /// `|g| + |G| 1`: the generator's magnitude over all `ξ`.
     fn mag(&self) -> [f64; 9] {
-        core::array::from_fn(|i| {
-            self.g[i].abs() + self.gx.row(i).iter().map(|x| x.abs()).sum::<f64>()
-        })
+        // The row sums of |G| column by column (contiguous storage), each
+        // in the order of its row: the same sums as row by row.
+        let mut rs = [0.0f64; 9];
+        for col in self.gx.as_slice().chunks_exact(9) {
+            for i in 0..9 {
+                rs[i] += col[i].abs();
+            }
+        }
+        core::array::from_fn(|i| self.g[i].abs() + rs[i])
     }
 }
 
