@@ -184,15 +184,22 @@ impl AGen {
     }
     /// `|g| + |G| 1`: the generator's magnitude over all `ξ`.
     fn mag(&self) -> [f64; 9] {
-        // The row sums of |G| column by column (contiguous storage), each
-        // in the order of its row: the same sums as row by row.
+        let rs = self.row_sums();
+        core::array::from_fn(|i| self.g[i].abs() + rs[i])
+    }
+
+    /// `|G| 1`, column by column (contiguous storage), each row's sum in
+    /// the order of its row: the same sums as row by row, without the
+    /// strided reads.
+    #[inline]
+    fn row_sums(&self) -> [f64; 9] {
         let mut rs = [0.0f64; 9];
         for col in self.gx.as_slice().chunks_exact(9) {
             for i in 0..9 {
                 rs[i] += col[i].abs();
             }
         }
-        core::array::from_fn(|i| self.g[i].abs() + rs[i])
+        rs
     }
 }
 
@@ -230,10 +237,10 @@ fn propagate_body(gens: &[AGen], m: &AffM) -> (Vec<AGen>, [f64; 9]) {
                 gx[(r, i)] += col[r];
             }
         }
-        let mg = gen.mag();
+        let rs = gen.row_sums();
         for r in 0..9 {
-            sg[r] += gen.gx.row(r).iter().map(|x| x.abs()).sum::<f64>();
-            hl[r] += mg[r];
+            sg[r] += rs[r];
+            hl[r] += gen.g[r].abs() + rs[r];
         }
         out.push(AGen {
             g: core::array::from_fn(|i| g[i]),
