@@ -278,9 +278,9 @@ pub struct Lower {
 /// alone, from the reframing at 0.5 s on, it once made `(1, 0)`'s framed
 /// set fail and be cut; it no longer does (session 20: every flight takes
 /// the shared opening, the framed wholes go on at order 2 from 1.0 s), so
-/// `from` is the reframing's 0.5 s: the framed wholes step 0.03 s from there, every
-/// flight's widest half-width the same to 1 mm (the hover's 1.160 →
-/// 1.153 m), and the 16 flights of a 4×4 build at MODEL.md's guard take
+/// `from` is the reframing's 0.5 s: the framed wholes step 0.03 s from
+/// there, every flight's widest half-width the same to 1 mm (the hover's
+/// 1.160 → 1.153 m), and the 16 flights of a 4×4 build at MODEL.md's guard take
 /// 54.94e9 → 53.27e9 instructions (−3.0%; from 0.75 s 54.63e9). Once the
 /// loop has contracted the set, longer steps cost no measurable
 /// tightness. Soundness does not depend on it (`tm::try_step` caps the

@@ -1545,10 +1545,9 @@ mod tests {
         }
     }
 
-    /// The AVX2 copies of the kernels (`crate::simd`) compute the same
-    /// bits as the plain ones: dense random models of every order, with
-    /// and without `τ`, and sparse ones (zero rows), all in every kernel.
-    /// (On a CPU without AVX2 there is nothing to compare.)
+    /// `combination_range` holds `Σ a_j P_j − b` at sampled points (with
+    /// the remainders' and `b`'s extreme ends), and is no wider than the
+    /// same combination by the models' own scalings and sums.
     #[test]
     fn a_combination_range_holds_the_combination_and_is_no_wider_than_model_sums() {
         use rand::{Rng, SeedableRng};
@@ -1609,6 +1608,10 @@ mod tests {
         }
     }
 
+    /// The AVX2 copies of the kernels (`crate::simd`) compute the same
+    /// bits as the plain ones: dense random models of every order, with
+    /// and without `τ`, and sparse ones (zero rows), all in every kernel.
+    /// (On a CPU without AVX2 there is nothing to compare.)
     #[test]
     fn kernels_are_the_same_bits_with_and_without_avx2() {
         #[cfg(target_arch = "x86_64")]
