@@ -234,6 +234,14 @@ pub fn compile_flights(
     cfg: &CompileConfig,
     progress: &(dyn Fn() + Sync),
 ) -> Vec<Flight> {
+    crate::tm::in_big_stack_pool(|| flights_in_pool(spec, cfg, progress))
+}
+
+fn flights_in_pool(
+    spec: &ShieldSpec,
+    cfg: &CompileConfig,
+    progress: &(dyn Fn() + Sync),
+) -> Vec<Flight> {
     let all = displacements(spec.grid.rows, spec.grid.cols);
     if !cfg.symmetry {
         return all

@@ -1067,6 +1067,28 @@ pub(crate) fn on_big_stack<R: Send>(f: impl FnOnce() -> R + Send) -> R {
     }
 }
 
+/// Runs `f` in a rayon pool of as many workers as the current pool, each
+/// with [`STACK`] bytes of stack and counted as [`on_big_stack`]'s, so that
+/// the engine's calls inside `f` run on the worker they land on. One
+/// thread per piece or flight touched a fresh stack each time: its page
+/// faults were 4% of a build's CPU time. (If the pool cannot be built, `f`
+/// runs here and each call spawns as before.)
+pub fn in_big_stack_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    if BIG_STACK.with(|b| b.get()) {
+        return f();
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(rayon::current_num_threads())
+        .stack_size(STACK)
+        .thread_name(|i| format!("tm-pool-{i}"))
+        .start_handler(|_| BIG_STACK.with(|b| b.set(true)))
+        .build();
+    match pool {
+        Ok(pool) => pool.install(f),
+        Err(_) => f(),
+    }
+}
+
 /// [`tube`] with an observer called at every step end.
 pub fn tube_observed(prob: &FlightProblem, cfg: &TmConfig, obs: Observer) -> Tube {
     let whole = InitBox {
