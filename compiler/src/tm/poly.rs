@@ -77,6 +77,10 @@ struct Tables {
     even: [bool; NM],
     /// For each monomial `a`, the pairs `(b, a·b)` with `deg a + deg b ≤ DEG`.
     partners: Vec<Vec<(u16, u16)>>,
+    /// `upto[a][d]`: how many of `partners[a]` have `deg a·b ≤ d` (they
+    /// come first: `b` is in graded order), so that a product of order
+    /// `d` loops over a prefix without testing degrees.
+    upto: Vec<[u16; DEG + 1]>,
 }
 
 fn tables() -> &'static Tables {
@@ -128,12 +132,24 @@ fn tables() -> &'static Tables {
                     })
                     .collect()
             })
+            .collect::<Vec<Vec<(u16, u16)>>>();
+        let upto = partners
+            .iter()
+            .map(|ps| {
+                core::array::from_fn(|d| {
+                    let n = ps
+                        .iter()
+                        .take_while(|&&(_, g)| deg[g as usize] as usize <= d);
+                    n.count() as u16
+                })
+            })
             .collect();
         Tables {
             exps,
             deg,
             even,
             partners,
+            upto,
         }
     })
 }
@@ -1043,28 +1059,35 @@ impl<const N: usize, const T: usize> TmN<N, T> {
         let tb = tables();
         let mut out = Self::zero();
         out.d = self.d;
-        // Kept monomials: ξ-degree ≤ d and τ-degree ≤ KT (partners are in
-        // graded order, so the product's degree never decreases).
-        // The τ-convolution of two rows, written out (KT = 3) so that it
-        // compiles to straight-line vector code; a factor without τ (the
+        // Kept monomials: ξ-degree ≤ d (a prefix of each partner list:
+        // `Tables::upto`) and τ-degree ≤ KT. The τ-convolution of two rows,
+        // written out (KT = 3) so that it compiles to straight-line vector
+        // code: `b`'s τ-coefficients times `a`'s row shifted up by each
+        // power (`sa[j]`, zeros below), summed from the highest power
+        // down, which in every lane is the sum `Σ_{i+j=k} a_i b_j` in the
+        // order of increasing `i` (the shifted-in zeros add only zeros,
+        // and a sum that starts at +0 never turns −0: the same bits as
+        // the sums written out term by term). A factor without τ (the
         // state polynomials, constants) takes the short form.
         const _: () = assert!(KT == 3);
+        let case = (T > 1 && a_tau, T > 1 && b_tau);
         for a in 0..nm(dm as u8) {
             if !nza[a] {
                 continue;
             }
             let ra: [f64; 4] = self.row(a);
-            for &(b, g) in &tb.partners[a] {
+            let sa: [[f64; 4]; 4] = core::array::from_fn(|j| {
+                core::array::from_fn(|k| if k >= j { ra[k - j] } else { 0.0 })
+            });
+            let ps = &tb.partners[a][..tb.upto[a][dm] as usize];
+            for &(b, g) in ps {
                 let (b, g) = (b as usize, g as usize);
-                if tb.deg[g] as usize > dm {
-                    break;
-                }
                 if !nzb[b] {
                     continue;
                 }
                 let rb: [f64; 4] = o.row(b);
                 let dst = &mut out.c[at::<T>(g, 0)..at::<T>(g, 0) + T];
-                match (T > 1 && a_tau, T > 1 && b_tau) {
+                match case {
                     (false, false) => dst[0] += ra[0] * rb[0],
                     (false, true) => {
                         for l in 0..4 {
@@ -1077,10 +1100,10 @@ impl<const N: usize, const T: usize> TmN<N, T> {
                         }
                     }
                     (true, true) => {
-                        dst[0] += ra[0] * rb[0];
-                        dst[1] += ra[0] * rb[1] + ra[1] * rb[0];
-                        dst[2] += ra[0] * rb[2] + ra[1] * rb[1] + ra[2] * rb[0];
-                        dst[3] += ra[0] * rb[3] + ra[1] * rb[2] + ra[2] * rb[1] + ra[3] * rb[0];
+                        for k in 0..4 {
+                            dst[k] += ((rb[3] * sa[3][k] + rb[2] * sa[2][k]) + rb[1] * sa[1][k])
+                                + rb[0] * sa[0][k];
+                        }
                     }
                 }
             }
