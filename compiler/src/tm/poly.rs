@@ -339,10 +339,27 @@ const fn at<const T: usize>(m: usize, k: usize) -> usize {
     m * T + k
 }
 
+/// `DEG_START[d]..DEG_START[d + 1]`: the monomials of degree `d`, as a
+/// table ([`binom`] loops with divisions, and [`nm`] is called at run
+/// time by every product and scan).
+const DEG_START: [usize; DEG + 2] = {
+    let mut s = [0; DEG + 2];
+    let mut d = 0;
+    while d <= DEG {
+        s[d + 1] = binom(NX + d, d);
+        d += 1;
+    }
+    s
+};
+
 /// Number of monomials of degree ≤ d: in graded order they are a prefix.
 #[inline]
 const fn nm(d: u8) -> usize {
-    binom(NX + d as usize, d as usize)
+    if d as usize <= DEG {
+        DEG_START[d as usize + 1]
+    } else {
+        binom(NX + d as usize, d as usize)
+    }
 }
 
 impl<const N: usize, const T: usize> TmN<N, T> {
