@@ -656,7 +656,11 @@ impl<const N: usize, const T: usize> TmN<N, T> {
             hi += h;
             mag += l.abs() + h.abs();
         }
-        let rg = if range {
+        // A coefficient that is not finite leaves no range: its row's
+        // bounds can come out as zeros (`f64::min` and `max` drop a NaN),
+        // but its norm cannot, and a range built without it would not
+        // hold the model.
+        let rg = if range && nd.iter().all(|x| x.is_finite()) {
             let e = SUM * mag + TINY;
             Iv::new((lo - e).next_down(), (hi + e).next_up())
         } else {
@@ -1644,6 +1648,35 @@ mod tests {
                 let slack = 1e-9 * (1.0 + v.abs());
                 assert!(v + r_lo - b.hi >= got.lo - slack, "case {case}: below");
                 assert!(v + r_hi - b.lo <= got.hi + slack, "case {case}: above");
+            }
+        }
+    }
+
+    /// A model with a coefficient that is not a number, or infinite, has
+    /// no finite range, whichever row holds it: an even monomial's row
+    /// (a square, whose bounds are clipped at zero with `min`/`max`,
+    /// which drop a NaN) came out as if it were zero.
+    #[test]
+    fn a_coefficient_that_is_not_finite_leaves_no_range() {
+        let sq = monomial_index(&[2, 0, 0, 0, 0, 0, 0, 0, 0]).unwrap();
+        let lin = monomial_index(&[0, 1, 0, 0, 0, 0, 0, 0, 0]).unwrap();
+        for m in [0, lin, sq] {
+            for k in 0..=KT {
+                for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+                    let mut t = Tm::constant(0.5);
+                    t.set_coef(lin, 0, 0.25);
+                    t.set_coef(m, k, bad);
+                    let r = t.poly_range();
+                    assert!(
+                        !(r.lo.is_finite() && r.hi.is_finite()),
+                        "row {m}, τ^{k}, {bad}: range {r:?}"
+                    );
+                    let r = t.folded::<NF3>(3).poly_range();
+                    assert!(
+                        !(r.lo.is_finite() && r.hi.is_finite()),
+                        "folded, row {m}: {r:?}"
+                    );
+                }
             }
         }
     }
