@@ -125,6 +125,20 @@ impl<S: Copy> RefPoint<S> {
 }
 
 impl<S: Copy> FieldRef<S> {
+    /// [`Self::map`] with each value by reference: on Taylor models (7 KB
+    /// each) the by-value form copied every one into `f`.
+    pub fn map_ref<T>(&self, f: impl Fn(&S) -> T) -> FieldRef<T> {
+        FieldRef {
+            acc: core::array::from_fn(|i| f(&self.acc[i])),
+            gamma_ff: f(&self.gamma_ff),
+            phi_d: f(&self.phi_d),
+            theta_d: f(&self.theta_d),
+            dphi_d: f(&self.dphi_d),
+            dtheta_d: f(&self.dtheta_d),
+            omega_ff: core::array::from_fn(|i| f(&self.omega_ff[i])),
+        }
+    }
+
     pub fn map<T>(&self, f: impl Fn(S) -> T) -> FieldRef<T> {
         FieldRef {
             acc: self.acc.map(&f),

@@ -242,7 +242,7 @@ fn picard<const N: usize>(
     h: f64,
 ) -> [TmN<N>; 9] {
     let f = model::deviation_field(p, rf, x);
-    core::array::from_fn(|i| p0[i] + f[i].integrate_tau().scale_h(h))
+    core::array::from_fn(|i| f[i].integrate_tau().scale_h(h) + &p0[i])
 }
 
 /// [`picard`] on the polynomial parts (`poly::Guess`): the same
@@ -254,10 +254,10 @@ fn guess_picard<const N: usize>(
     x: &[TmN<N>; 9],
     h: f64,
 ) -> [TmN<N>; 9] {
-    let xg = x.map(|t| poly::Guess::of(&t));
+    let xg: [poly::Guess<N>; 9] = core::array::from_fn(|i| poly::Guess::of(&x[i]));
     let f = model::deviation_field(p, rf, &xg);
     strip(&core::array::from_fn(|i| {
-        p0[i] + f[i].0.integrate_tau().scale_h(h)
+        f[i].0.integrate_tau().scale_h(h) + &p0[i]
     }))
 }
 
@@ -327,7 +327,7 @@ pub fn tm_step_guided<const N: usize>(
     };
     if prev.is_some() && order_of(p0) > 2 {
         type G2 = poly::Guess<{ poly::NC2 }>;
-        let rf_l = rf.map(|t| G2::low_of(&t, 2));
+        let rf_l = rf.map_ref(|t| G2::low_of(t, 2));
         let p0l: [TmN<{ poly::NC2 }>; 9] = core::array::from_fn(|i| G2::low_of(&p0[i], 2).0);
         let xl: [TmN<{ poly::NC2 }>; 9] = core::array::from_fn(|i| G2::low_of(&x[i], 2).0);
         let xl = guess_picard(p, &rf_l, &p0l, &xl, h);
@@ -336,7 +336,7 @@ pub fn tm_step_guided<const N: usize>(
         }
     } else {
         let iters = if prev.is_some() { 1 } else { poly::KT };
-        let rf_g = rf.map(|t| poly::Guess::of(&t));
+        let rf_g = rf.map_ref(poly::Guess::of);
         for _ in 0..iters {
             x = guess_picard(p, &rf_g, p0, &x, h);
         }
@@ -459,7 +459,7 @@ fn tm_jacobian<const N: usize, const S: usize>(
     // instructions per step of the hover's opening, callgrind): products
     // without a τ-convolution, and the same widest half-widths on the 16
     // flights of a 4×4 build at MODEL.md's guard.
-    let rd = rf_tm.map(|t| Dual::konst(t.folded::<N>(order)));
+    let rd = rf_tm.map_ref(|t| Dual::konst(t.folded::<N>(order)));
     let xd: [Dual<poly::TmN<N, 1>>; 9] =
         core::array::from_fn(|i| Dual::var(x[i].folded::<N>(order).add_iv(Iv::sym(zstep[i])), i));
     let out = model::deviation_field(p, &rd, &xd);
