@@ -1069,10 +1069,11 @@ pub(crate) fn on_big_stack<R: Send>(f: impl FnOnce() -> R + Send) -> R {
 
 /// Runs `f` in a rayon pool of as many workers as the current pool, each
 /// with [`STACK`] bytes of stack and counted as [`on_big_stack`]'s, so that
-/// the engine's calls inside `f` run on the worker they land on. One
-/// thread per piece or flight touched a fresh stack each time: its page
-/// faults were 4% of a build's CPU time. (If the pool cannot be built, `f`
-/// runs here and each call spawns as before.)
+/// the engine's calls inside `f` run on the worker they land on. A thread
+/// per piece and per flight faulted in a fresh stack each time: the 4×4
+/// build at MODEL.md's guard took 64k minor page faults and 0.2 s of
+/// system time, now 43k (its peak RSS, each page once) and 0.1 s. (If the
+/// pool cannot be built, `f` runs here and each call spawns as before.)
 pub fn in_big_stack_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
     if BIG_STACK.with(|b| b.get()) {
         return f();

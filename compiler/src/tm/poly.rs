@@ -1088,8 +1088,10 @@ impl<const N: usize, const T: usize> TmN<N, T> {
         // down, which in every lane is the sum `Σ_{i+j=k} a_i b_j` in the
         // order of increasing `i` (the shifted-in zeros add only zeros,
         // and a sum that starts at +0 never turns −0: the same bits as
-        // the sums written out term by term). A factor without τ (the
-        // state polynomials, constants) takes the short form.
+        // the sums written out term by term; a factor that is not finite
+        // makes the product ENTIRE either way, by its norms). A factor
+        // without τ (the state polynomials, constants) takes the short
+        // form.
         const _: () = assert!(KT == 3);
         let case = (T > 1 && a_tau, T > 1 && b_tau);
         for a in 0..nm(dm as u8) {
