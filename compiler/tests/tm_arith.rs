@@ -309,7 +309,8 @@ fn deviation_field_encloses() {
 /// does the next step as the engine takes it, its guess the flow
 /// continued (order-2 application, cubic rows from the continuation) and
 /// its first candidate the remainder that validated the step before, from
-/// a start that the hint fits and from one it is far too small for.
+/// a start that the hint fits and from one it is far too small for; and
+/// so does a next step half or 1.5 times as long, from the flow rescaled.
 #[test]
 fn tm_step_encloses_simulation() {
     type M9 = nalgebra::SMatrix<f64, 9, 9>;
@@ -350,6 +351,25 @@ fn tm_step_encloses_simulation() {
         )
         .expect("the next step validates");
         steps_from(&p, &leg, t0 + h, h, &p1, &next.flow, 20 + k as u64);
+    }
+    // A next step half or 1.5 times as long, its guess the flow rescaled
+    // in τ (`P(ξ, 1 + r τ)`), no hint: as the engine takes it around a
+    // halving. (Twice as long, 0.04 s, does not validate here even from
+    // a cold start: the engine's accuracy control would refuse it.)
+    for (k, r) in [0.5, 1.5].iter().enumerate() {
+        let hr = h * r;
+        let rf_r = shieldc::tm::reference_tm(&p, &leg, t0 + h, hr);
+        let next = shieldc::tm::tm_step_from(
+            &p,
+            &rf_r.ff,
+            &p1,
+            hr,
+            Some(&guides[1]),
+            None,
+            Some((&first.flow, *r)),
+        )
+        .expect("the rescaled step validates");
+        steps_from(&p, &leg, t0 + h, hr, &p1, &next.flow, 30 + k as u64);
     }
 }
 

@@ -301,6 +301,23 @@ pub fn tm_step_guided<const N: usize>(
     hint: Option<&[Iv; 9]>,
     prev: Option<&[TmN<N>; 9]>,
 ) -> Option<Validated<N>> {
+    tm_step_from(p, rf, p0, h, hj, hint, prev.map(|q| (q, 1.0)))
+}
+
+/// [`tm_step_guided`] with the last flow `prev` given with the ratio `r`
+/// of this step's length to its own (`(flow, r)`): the guess is that flow
+/// continued as `P(ξ, 1 + r τ)` (`TmN::continued_by`). Only the guess
+/// depends on it; the validation is the same.
+#[allow(clippy::too_many_arguments)]
+pub fn tm_step_from<const N: usize>(
+    p: &Params,
+    rf: &FieldRef<TmN<N>>,
+    p0: &[TmN<N>; 9],
+    h: f64,
+    hj: Option<&lohner::M9>,
+    hint: Option<&[Iv; 9]>,
+    prev: Option<(&[TmN<N>; 9], f64)>,
+) -> Option<Validated<N>> {
     // Each application fixes one more power of τ (x₀ = P_k is right to
     // τ⁰), so after KT the kept polynomial is the fixed point up to
     // rounding; more iterations only cost (measured: identical tubes).
@@ -320,9 +337,9 @@ pub fn tm_step_guided<const N: usize>(
     // guess as the flow, before session 15, every flight diverged).
     // Soundness rests on the validation alone.
     // (On the polynomial parts alone: these remainders are discarded.)
-    let prev = prev.filter(|q| q.iter().zip(p0).all(|(a, b)| a.d == b.d));
+    let prev = prev.filter(|(q, _)| q.iter().zip(p0).all(|(a, b)| a.d == b.d));
     let mut x: [TmN<N>; 9] = match prev {
-        Some(q) => core::array::from_fn(|i| q[i].continued(&p0[i])),
+        Some((q, r)) => core::array::from_fn(|i| q[i].continued_by(&p0[i], r)),
         None => *p0,
     };
     if prev.is_some() && order_of(p0) > 2 {
@@ -550,7 +567,7 @@ fn try_step<const N: usize>(
     t0: f64,
     t1: f64,
     hint: Option<&[Iv; 9]>,
-    prev: Option<&[TmN<N>; 9]>,
+    prev: Option<(&[TmN<N>; 9], f64)>,
 ) -> Result<StepOut<N>, StepFail> {
     let p = &prob.params;
     // Sterbenz: t1 - t0 is exact when t0 = 0 or t1 ≤ 2 t0.
@@ -581,7 +598,7 @@ fn try_step<const N: usize>(
         return Err(StepFail::Retry);
     }
     let Validated { flow: x, w } =
-        tm_step_guided(p, &rf_tm, poly, h, Some(&n_abs), hint, prev).ok_or(StepFail::Retry)?;
+        tm_step_from(p, &rf_tm, poly, h, Some(&n_abs), hint, prev).ok_or(StepFail::Retry)?;
     let c = (norm.exp() - 1.0) * (1.0 + 1e-12) + TINY;
     // |Y(s) - I| ≤ exp(s A) - I ≤ exp(h A) - I entrywise, A = |J| over the
     // a-priori box (comparison with the positive system: the Picard
@@ -982,7 +999,17 @@ impl<const N: usize> reach::Integrator for TmEngine<'_, '_, N> {
         // in the last bits, and exact equality left 43% of `(1, 1)`'s
         // steps without it (the guess needs no rigour: the validation has
         // it all).
-        let prev = last.map(|l| &*l.flow);
+        // Across a change of length (around a halving) the last flow
+        // rescaled in τ: the guess without its three cold iterations at
+        // full order. The remainder hint is left out (it is not this
+        // length's). Measured on the 16 flights of a 4×4 build at
+        // MODEL.md's guard (callgrind, `tm_split … all 1000`): 44.26e9 →
+        // 43.67e9 instructions, the same steps, `t*` and footprints.
+        let prev = match (last, self.last.as_ref()) {
+            (Some(l), _) => Some((&*l.flow, 1.0)),
+            (None, Some(l)) => Some((&*l.flow, (t1 - t0) / l.h)),
+            _ => None,
+        };
         let out = try_step(
             self.prob,
             cfg,

@@ -709,15 +709,22 @@ impl<const N: usize, const T: usize> TmN<N, T> {
     /// replaced by `start`'s: a first guess of the next step's flow (not
     /// rigorous: no remainder).
     pub fn continued(&self, start: &Self) -> Self {
+        self.continued_by(start, 1.0)
+    }
+
+    /// [`Self::continued`] over a next step `r` times as long: `P(ξ, 1 +
+    /// r τ)` (for `r = 1` the same bits: the scalings are by 1).
+    pub fn continued_by(&self, start: &Self, r: f64) -> Self {
         const _: () = assert!(KT == 3);
         const { assert!(T == KT + 1, "a model in τ") };
         let mut out = *start;
         out.r = Iv::point(0.0);
+        let (r2, r3) = (r * r, r * r * r);
         for m in 0..nm(self.d.min(start.d)) {
             let c: [f64; 4] = core::array::from_fn(|k| self.c[at::<T>(m, k)]);
-            out.c[at::<T>(m, 1)] = c[1] + 2.0 * c[2] + 3.0 * c[3];
-            out.c[at::<T>(m, 2)] = c[2] + 3.0 * c[3];
-            out.c[at::<T>(m, 3)] = c[3];
+            out.c[at::<T>(m, 1)] = (c[1] + 2.0 * c[2] + 3.0 * c[3]) * r;
+            out.c[at::<T>(m, 2)] = (c[2] + 3.0 * c[3]) * r2;
+            out.c[at::<T>(m, 3)] = c[3] * r3;
         }
         out
     }
