@@ -347,7 +347,7 @@ fn tm_step_encloses_simulation() {
             h,
             Some(&guides[1]),
             Some(hint),
-            Some(&first.flow),
+            Some((&first.flow, 1.0)),
         )
         .expect("the next step validates");
         steps_from(&p, &leg, t0 + h, h, &p1, &next.flow, 20 + k as u64);
@@ -359,7 +359,7 @@ fn tm_step_encloses_simulation() {
     for (k, r) in [0.5, 1.5].iter().enumerate() {
         let hr = h * r;
         let rf_r = shieldc::tm::reference_tm(&p, &leg, t0 + h, hr);
-        let next = shieldc::tm::tm_step_from(
+        let next = shieldc::tm::tm_step_guided(
             &p,
             &rf_r.ff,
             &p1,
@@ -630,7 +630,7 @@ fn a_continued_flow_is_the_polynomial_shifted_in_tau() {
                 start.set_coef(m, k, 0.0);
             }
         }
-        let c = p.continued(&start);
+        let c = p.continued_by(&start, 1.0);
         for _ in 0..50 {
             let (xi, tau) = point(&mut rng);
             let want = start.eval(&xi, 0.0) + p.eval(&xi, 1.0 + tau) - p.eval(&xi, 1.0);

@@ -291,25 +291,12 @@ pub type Models<const N: usize> = Box<[TmN<N>; 9]>;
 /// it only picks the first remainder tried) to aim the first candidate
 /// remainder at the fixed point of `W = w₀ + hj W` instead of growing it
 /// from `w₀` (the remainders of the components feed each other through
-/// the field: position's through velocity's, and so on).
-pub fn tm_step_guided<const N: usize>(
-    p: &Params,
-    rf: &FieldRef<TmN<N>>,
-    p0: &[TmN<N>; 9],
-    h: f64,
-    hj: Option<&lohner::M9>,
-    hint: Option<&[Iv; 9]>,
-    prev: Option<&[TmN<N>; 9]>,
-) -> Option<Validated<N>> {
-    tm_step_from(p, rf, p0, h, hj, hint, prev.map(|q| (q, 1.0)))
-}
-
-/// [`tm_step_guided`] with the last flow `prev` given with the ratio `r`
-/// of this step's length to its own (`(flow, r)`): the guess is that flow
-/// continued as `P(ξ, 1 + r τ)` (`TmN::continued_by`). Only the guess
-/// depends on it; the validation is the same.
+/// the field: position's through velocity's, and so on). `prev` is the
+/// last flow with the ratio `r` of this step's length to its own: the
+/// guess is that flow continued as `P(ξ, 1 + r τ)`
+/// (`TmN::continued_by`); only the guess depends on it.
 #[allow(clippy::too_many_arguments)]
-pub fn tm_step_from<const N: usize>(
+pub fn tm_step_guided<const N: usize>(
     p: &Params,
     rf: &FieldRef<TmN<N>>,
     p0: &[TmN<N>; 9],
@@ -598,7 +585,7 @@ fn try_step<const N: usize>(
         return Err(StepFail::Retry);
     }
     let Validated { flow: x, w } =
-        tm_step_from(p, &rf_tm, poly, h, Some(&n_abs), hint, prev).ok_or(StepFail::Retry)?;
+        tm_step_guided(p, &rf_tm, poly, h, Some(&n_abs), hint, prev).ok_or(StepFail::Retry)?;
     let c = (norm.exp() - 1.0) * (1.0 + 1e-12) + TINY;
     // |Y(s) - I| ≤ exp(s A) - I ≤ exp(h A) - I entrywise, A = |J| over the
     // a-priori box (comparison with the positive system: the Picard

@@ -77,10 +77,6 @@ struct Tables {
     even: [bool; NM],
     /// For each monomial `a`, the pairs `(b, a·b)` with `deg a + deg b ≤ DEG`.
     partners: Vec<Vec<(u16, u16)>>,
-    /// `upto[a][d]`: how many of `partners[a]` have `deg a·b ≤ d` (they
-    /// come first: `b` is in graded order), so that a product of order
-    /// `d` loops over a prefix without testing degrees.
-    upto: Vec<[u16; DEG + 1]>,
 }
 
 fn tables() -> &'static Tables {
@@ -132,24 +128,12 @@ fn tables() -> &'static Tables {
                     })
                     .collect()
             })
-            .collect::<Vec<Vec<(u16, u16)>>>();
-        let upto = partners
-            .iter()
-            .map(|ps| {
-                core::array::from_fn(|d| {
-                    let n = ps
-                        .iter()
-                        .take_while(|&&(_, g)| deg[g as usize] as usize <= d);
-                    n.count() as u16
-                })
-            })
             .collect();
         Tables {
             exps,
             deg,
             even,
             partners,
-            upto,
         }
     })
 }
@@ -704,16 +688,11 @@ impl<const N: usize, const T: usize> TmN<N, T> {
         out
     }
 
-    /// The polynomial continued over the next step of the same length,
-    /// `P(ξ, 1 + τ)` (Taylor shift in `τ`), with its `τ`-free part
-    /// replaced by `start`'s: a first guess of the next step's flow (not
-    /// rigorous: no remainder).
-    pub fn continued(&self, start: &Self) -> Self {
-        self.continued_by(start, 1.0)
-    }
-
-    /// [`Self::continued`] over a next step `r` times as long: `P(ξ, 1 +
-    /// r τ)` (for `r = 1` the same bits: the scalings are by 1).
+    /// The polynomial continued over a next step `r` times as long,
+    /// `P(ξ, 1 + r τ)` (Taylor shift in `τ`, then scaling: for `r = 1` the
+    /// scalings are by 1, exact), with its `τ`-free part replaced by
+    /// `start`'s: a first guess of the next step's flow (not rigorous: no
+    /// remainder).
     pub fn continued_by(&self, start: &Self, r: f64) -> Self {
         const _: () = assert!(KT == 3);
         const { assert!(T == KT + 1, "a model in τ") };
@@ -1087,8 +1066,8 @@ impl<const N: usize, const T: usize> TmN<N, T> {
         let tb = tables();
         let mut out = Self::zero();
         out.d = self.d;
-        // Kept monomials: ξ-degree ≤ d (a prefix of each partner list:
-        // `Tables::upto`) and τ-degree ≤ KT. The τ-convolution of two rows,
+        // Kept monomials: ξ-degree ≤ d (a prefix of each partner list)
+        // and τ-degree ≤ KT. The τ-convolution of two rows,
         // written out (KT = 3) so that it compiles to straight-line vector
         // code: `b`'s τ-coefficients times `a`'s row shifted up by each
         // power (`sa[j]`, zeros below), summed from the highest power
@@ -1109,7 +1088,9 @@ impl<const N: usize, const T: usize> TmN<N, T> {
             let sa: [[f64; 4]; 4] = core::array::from_fn(|j| {
                 core::array::from_fn(|k| if k >= j { ra[k - j] } else { 0.0 })
             });
-            let ps = &tb.partners[a][..tb.upto[a][dm] as usize];
+            // The partners with `deg a·b ≤ d` are the monomials of degree
+            // ≤ `d − deg a`, a prefix (graded order).
+            let ps = &tb.partners[a][..nm(dm as u8 - tb.deg[a])];
             for &(b, g) in ps {
                 let (b, g) = (b as usize, g as usize);
                 if !nzb[b] {
