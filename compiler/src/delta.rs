@@ -17,8 +17,8 @@
 //!
 //! # The bound, one step `[t0, t1]` of the hover's piece
 //!
-//! For every `ξ`: `δ(t0) ∈ d0 + D ξ + Z(ξ)` with `Z(ξ) = {Σ_j (g_j + G_j ξ)
-//! η_j : η ∈ [−1, 1]^m}`. Over the step every hover deviation from the
+//! For every `ξ`: `δ(t0) ∈ d0 + D ξ + Z` with `Z = {Σ_j g_j η_j : η ∈
+//! [−1, 1]^m}` (generators constant in `ξ`: see [`Delta::gens`]). Over the step every hover deviation from the
 //! piece lies in the step's box (`FlowRecord::dev`), and `δ' = J_d(t) δ +
 //! b(t)` with
 //!
@@ -60,7 +60,7 @@
 //! of the medium flights' zonotopes, which come out 20–25% smaller with
 //! the first order carried.) So `d0 ← M0 d0 + h K 𝔅0 p̄`, `D ← M0 D +
 //! [M_i d0] + h [K 𝔅_i p̄]`, the
-//! zonotope mapped by `affine::propagate`, and the rest — the quadratic
+//! zonotope mapped by [`propagate`], and the rest — the quadratic
 //! term (`≤ Σ|M_i| |D| 1`), `R_d`'s part, the forcing's rest and the
 //! roundings of the new coefficients (sums of ≤ 27 products: `γ_27 ≤
 //! ERR`) — added as one axis generator per component.
@@ -82,7 +82,7 @@ use crate::model::{self, FieldRef, Params, RefPoint};
 use crate::opening;
 use crate::reach::{self, FlightProblem};
 use crate::scalar::Dual;
-use crate::tm::affine::{self, AGen, AffM};
+use crate::tm::affine::AffM;
 use crate::tm::lohner::{ERR, M9, MAX_STEP_NORM, MR, TINY};
 use crate::tm::poly::{TmN, NF1};
 use crate::tm::{self, FlowRecord};
@@ -97,12 +97,20 @@ type V9 = nalgebra::SVector<f64, 9>;
 /// takes the largest difference, 1.3%).
 const MAX_GENERATORS: usize = 32;
 
-/// `δ(ξ) ∈ d0 + D ξ + Z(ξ)` for every `ξ` of the piece.
+/// `δ(ξ) ∈ d0 + D ξ + Z` for every `ξ` of the piece.
 #[derive(Clone, Debug)]
 pub(crate) struct Delta {
     pub(crate) d0: [f64; 9],
     pub(crate) dm: M9,
-    pub(crate) gens: Vec<AGen>,
+    /// `Z`'s generators, constant in `ξ`: the step's map `M(ξ) = M0 +
+    /// Σ ξ_i M_i ± R` keeps `M0 g` and boxes `(Σ|M_i| + R)|g|`
+    /// ([`propagate`]). Generators affine in `ξ` as the Taylor-model
+    /// engine keeps them (`affine::propagate`) cost nineteen times the
+    /// products per generator and ten times the storage, and here bought
+    /// little: on the 4×4 build at MODEL.md's guard the zonotopes at the
+    /// marks 1–3% larger, every widest half-width the same to 1 mm but
+    /// `(1, 1)`'s (1.324 → 1.327 m).
+    pub(crate) gens: Vec<[f64; 9]>,
     hull: [f64; 9],
 }
 
@@ -307,7 +315,7 @@ impl Delta {
         let rnd_d = mul_up(&am, &dmag);
         let rnd_b = hv(&coef_sum(&c0, &cv));
         let f_mid: [f64; 9] = core::array::from_fn(|i| up(f_mid[i] + up(kr[i] * h)));
-        let (mut gens, res) = affine::propagate(&self.gens, &m);
+        let (mut gens, res) = propagate(&self.gens, &m, &sai);
         for i in 0..9 {
             let rest = quad[i] + wrap[i] + f_mid[i] + f_var[i] + f_phi[i];
             let round = (rnd_d[i] + rnd_b[i]) * 2.0 * ERR;
@@ -316,11 +324,13 @@ impl Delta {
                 return None;
             }
             if b > 0.0 {
-                gens.push(AGen::axis(i, b));
+                let mut g = [0.0; 9];
+                g[i] = b;
+                gens.push(g);
             }
         }
-        affine::reduce(&mut gens, MAX_GENERATORS);
-        let hull = affine::hull(&gens);
+        reach::reduce(&mut gens, MAX_GENERATORS);
+        let hull = reach::zono_hull(&gens);
         let next = Delta {
             d0: core::array::from_fn(|i| nd0[i]),
             dm: ndm,
@@ -341,6 +351,64 @@ impl Delta {
             },
         ))
     }
+}
+
+crate::simd::kernel! {
+    /// `M(ξ) Z` for the map of a step `M(ξ) ∈ M0 + Σ ξ_i M_i ± R` (`sai =
+    /// Σ|M_i|`) and the zonotope `Z` with the (constant) generators `gens`:
+    /// the generators `M0 g` and the box of the rest, `Σ_j |(Σ ξ_i M_i ± R)
+    /// g_j| ≤ Σ_j Σ_i |M_i g_j| + R s` with `s = Σ_j |g_j|`
+    /// ([`reach::zono_hull`], rounded up), plus the roundings of every
+    /// product (dot products of nine terms: `≤ ERR (|M0| + Σ|M_i|) s`).
+    /// For a generator along an axis `k`, `Σ_i |M_i g| = Σ|M_i| e_k |g_k|`
+    /// (a column of `sai`). (`Σ|M_i| s` for every generator, a ninth of
+    /// the products, left the zonotopes at the marks 5% larger, `(1, 1)`
+    /// 1.324 → 1.334 m.)
+    fn propagate(gens: &[[f64; 9]], m: &AffM, sai: &M9) -> (Vec<[f64; 9]>, [f64; 9])
+        => propagate_avx2, propagate_body;
+}
+
+#[inline(always)]
+fn propagate_body(gens: &[[f64; 9]], m: &AffM, sai: &M9) -> (Vec<[f64; 9]>, [f64; 9]) {
+    let mut out = Vec::with_capacity(gens.len() + 9);
+    out.extend(gens.iter().map(|g| reach::mv(&m.a0, g)));
+    // `[M_0; …; M_8]` as one 81×9 matrix (column-major): `M_i g` for
+    // every `i` in 81 contiguous rows.
+    let mut st = [0.0f64; 729];
+    for (v, mi) in m.ai.iter().enumerate() {
+        for k in 0..9 {
+            st[81 * k + 9 * v..81 * k + 9 * v + 9]
+                .copy_from_slice(&mi.as_slice()[9 * k..9 * k + 9]);
+        }
+    }
+    let mut acc = [0.0f64; 81];
+    let mut axes = [0.0f64; 9];
+    for g in gens {
+        let mut nz = g.iter().enumerate().filter(|(_, x)| **x != 0.0);
+        if let (Some((k, x)), None) = (nz.next(), nz.next()) {
+            for r in 0..9 {
+                axes[r] += sai[(r, k)] * x.abs();
+            }
+            continue;
+        }
+        let mut y = [0.0f64; 81];
+        for (k, col) in st.chunks_exact(81).enumerate() {
+            for q in 0..81 {
+                y[q] += col[q] * g[k];
+            }
+        }
+        for q in 0..81 {
+            acc[q] += y[q].abs();
+        }
+    }
+    let s = reach::zono_hull(gens);
+    let wrap = mul_up(&m.r, &s);
+    let round = mul_up(&(m.a0.abs() + sai), &s);
+    let res = core::array::from_fn(|r| {
+        let xi: f64 = (0..9).map(|v| acc[9 * v + r]).sum::<f64>() + axes[r];
+        up(up(up(xi * (1.0 + 1e-12)) + wrap[r]) + up(round[r] * ERR))
+    });
+    (out, res)
 }
 
 /// A step of the hover's piece and, for each `ξ`, `𝔅(ξ) ∋ D_p G(e, 0)`
@@ -628,4 +696,140 @@ fn forcing_shift(p: &Params, hover: &[Iv; 9], pv: &[Iv; 6]) -> Option<(M9, M9)> 
     let db = M9::from_fn(|i, j| if j < 6 { g[i].d[0].d[j].mag() } else { 0.0 });
     let dp = M9::from_fn(|i, j| if j < 6 { g[i].v.d[j].mag() } else { 0.0 });
     (db.iter().chain(dp.iter()).all(|x| x.is_finite())).then_some((db, dp))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    type Rng8 = rand_chacha::ChaCha8Rng;
+
+    fn mat(rng: &mut Rng8, scale: f64) -> M9 {
+        M9::from_fn(|_, _| rng.random_range(-scale..scale))
+    }
+
+    /// A step's map and zonotope of the shapes `Delta::step` sees: `M0`
+    /// near the identity, small `M_i` and `R`, dense generators and some
+    /// along the axes (the fresh ones and Girard's boxes).
+    fn sample_case(rng: &mut Rng8) -> (AffM, M9, Vec<[f64; 9]>) {
+        let m = AffM {
+            a0: M9::identity() + mat(rng, 0.2),
+            ai: core::array::from_fn(|_| mat(rng, 0.05)),
+            r: mat(rng, 0.01).abs(),
+        };
+        let sai = m.sum_abs_ai();
+        let mut gens: Vec<[f64; 9]> = (0..23)
+            .map(|_| core::array::from_fn(|_| rng.random_range(-1.0..1.0)))
+            .collect();
+        for k in 0..9 {
+            let mut g = [0.0; 9];
+            g[k] = rng.random_range(-1.0..1.0);
+            gens.push(g);
+        }
+        (m, sai, gens)
+    }
+
+    /// Every image `M(ξ) z` of every sampled `z` of the zonotope, for
+    /// sampled `ξ` (corners among them) and `M(ξ) = M0 + Σ ξ_i M_i + E`,
+    /// `|E| ≤ R`, lies in the propagated zonotope grown by the boxed rest;
+    /// and the rest is needed (the samples reach far into it).
+    #[test]
+    fn propagate_encloses_every_sampled_image() {
+        let mut rng = Rng8::seed_from_u64(26);
+        let mut reached = 0.0f64;
+        for _ in 0..20 {
+            let (m, sai, gens) = sample_case(&mut rng);
+            let (out, res) = propagate(&gens, &m, &sai);
+            assert_eq!(out.len(), gens.len());
+            for _ in 0..200 {
+                let xi: [f64; 9] = core::array::from_fn(|_| {
+                    if rng.random_bool(0.5) {
+                        if rng.random_bool(0.5) {
+                            1.0
+                        } else {
+                            -1.0
+                        }
+                    } else {
+                        rng.random_range(-1.0..1.0)
+                    }
+                });
+                let e = M9::from_fn(|i, j| m.r[(i, j)] * rng.random_range(-1.0..=1.0));
+                let mut mx = m.a0 + e;
+                for (v, mi) in m.ai.iter().enumerate() {
+                    mx += mi * xi[v];
+                }
+                let eta: Vec<f64> = gens
+                    .iter()
+                    .map(|_| if rng.random_bool(0.5) { 1.0 } else { -1.0 })
+                    .collect();
+                let mut img = V9::zeros();
+                let mut kept = V9::zeros();
+                for ((g, o), &t) in gens.iter().zip(&out).zip(&eta) {
+                    img += mx * V9::from_column_slice(g) * t;
+                    kept += V9::from_column_slice(o) * t;
+                }
+                for i in 0..9 {
+                    let off = (img[i] - kept[i]).abs();
+                    assert!(
+                        off <= res[i] * (1.0 + 1e-9),
+                        "component {i}: {off} > {}",
+                        res[i]
+                    );
+                    reached = reached.max(off / res[i]);
+                }
+            }
+        }
+        assert!(reached > 0.2, "the samples reach {reached} of the rest");
+    }
+
+    /// For one generator the rest is exact: with `ξ_v = sign((M_v g)_i)`
+    /// and `E_ik = R_ik sign(g_k)` the image's `i`-th component is off the
+    /// kept generator by the whole bound (to rounding), for dense
+    /// generators and those along an axis.
+    #[test]
+    fn propagate_of_one_generator_is_sharp() {
+        let mut rng = Rng8::seed_from_u64(28);
+        let sign = |x: f64| if x < 0.0 { -1.0 } else { 1.0 };
+        for _ in 0..20 {
+            let (m, sai, gens) = sample_case(&mut rng);
+            for g in &gens {
+                let (out, res) = propagate(core::slice::from_ref(g), &m, &sai);
+                let gv = V9::from_column_slice(g);
+                for i in 0..9 {
+                    let mut mx = m.a0;
+                    for mi in &m.ai {
+                        mx += mi * sign((mi * gv)[i]);
+                    }
+                    for k in 0..9 {
+                        mx[(i, k)] += m.r[(i, k)] * sign(g[k]);
+                    }
+                    let off = ((mx * gv)[i] - out[0][i]).abs();
+                    assert!(
+                        off <= res[i] * (1.0 + 1e-9),
+                        "component {i}: {off} > {}",
+                        res[i]
+                    );
+                    assert!(off >= res[i] * 0.999, "component {i}: {off} ≪ {}", res[i]);
+                }
+            }
+        }
+    }
+
+    /// [`propagate`]'s AVX2 copy (`crate::simd`) gives the same bits.
+    #[test]
+    fn propagate_is_the_same_bits_with_and_without_avx2() {
+        let mut rng = Rng8::seed_from_u64(27);
+        let (m, sai, gens) = sample_case(&mut rng);
+        let (g1, r1) = propagate_body(&gens, &m, &sai);
+        #[cfg(target_arch = "x86_64")]
+        if crate::simd::avx2() {
+            let bits = |x: &[f64]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            // SAFETY: AVX2 is present (checked).
+            let (g2, r2) = unsafe { propagate_avx2(&gens, &m, &sai) };
+            assert_eq!(bits(&r1), bits(&r2));
+            assert_eq!(bits(g1.as_flattened()), bits(g2.as_flattened()));
+        }
+        assert!(r1.iter().all(|x| x.is_finite() && *x > 0.0));
+    }
 }

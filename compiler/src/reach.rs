@@ -259,7 +259,7 @@ fn mm_lower(a: &M9, b: &M9) -> M9 {
 
 /// `A x` for a 9×9 column-major matrix.
 #[inline]
-fn mv(a: &M9, x: &[f64; 9]) -> [f64; 9] {
+pub(crate) fn mv(a: &M9, x: &[f64; 9]) -> [f64; 9] {
     let a = a.as_slice();
     let mut y = [0.0f64; 9];
     for k in 0..9 {
@@ -343,7 +343,7 @@ pub(crate) fn jacobian_iv(p: &Params, rf: &RefPoint<Iv>, e: &[Iv; 9]) -> [[Iv; 9
 
 /// Box `[-b, b]` with `b = Σ_j |g_j|` (rounded up): the hull of a
 /// zero-centred zonotope.
-fn zono_hull(gens: &[[f64; 9]]) -> [f64; 9] {
+pub(crate) fn zono_hull(gens: &[[f64; 9]]) -> [f64; 9] {
     let mut b = [0.0f64; 9];
     for g in gens {
         for i in 0..9 {
@@ -356,7 +356,7 @@ fn zono_hull(gens: &[[f64; 9]]) -> [f64; 9] {
 
 /// Girard's reduction: box the generators with the smallest
 /// `‖g‖₁ - ‖g‖∞` until at most `max` remain.
-fn reduce(gens: &mut Vec<[f64; 9]>, max: usize) {
+pub(crate) fn reduce(gens: &mut Vec<[f64; 9]>, max: usize) {
     girard(
         gens,
         max,

@@ -182,6 +182,10 @@ impl AGen {
         g[i] = r;
         AGen { g, gx: M9::zeros() }
     }
+    /// The generator `g`, constant in `ξ`.
+    pub fn constant(g: [f64; 9]) -> AGen {
+        AGen { g, gx: M9::zeros() }
+    }
     /// `|g| + |G| 1`: the generator's magnitude over all `ξ`.
     fn mag(&self) -> [f64; 9] {
         let rs = self.row_sums();

@@ -866,11 +866,11 @@ impl TmState {
     }
     /// The set moved by `d0 + D ξ` and grown by the zonotope `gens` (in
     /// the same `ξ`): it holds `x + δ` for every `x` of this set and `δ`
-    /// of `d0 + D ξ + Z(ξ)`, at each `ξ` (the sum of the polynomial's
+    /// of `d0 + D ξ + Z`, at each `ξ` (the sum of the polynomial's
     /// constant and linear coefficients with `d0`, `D` is rounded; each
     /// component's rounding joins as one axis generator). `None` unless
     /// everything is finite.
-    pub fn shifted(&self, d0: &[f64; 9], dm: &lohner::M9, gens: &[AGen]) -> Option<TmState> {
+    pub fn shifted(&self, d0: &[f64; 9], dm: &lohner::M9, gens: &[[f64; 9]]) -> Option<TmState> {
         let mut st = self.clone();
         for i in 0..9 {
             let t = &mut st.poly[i];
@@ -888,13 +888,10 @@ impl TmState {
             st.gens
                 .push(AGen::axis(i, (round * (1.0 + ERR) + TINY).next_up()));
         }
-        if !gens
-            .iter()
-            .all(|g| g.g.iter().chain(g.gx.iter()).all(|x| x.is_finite()))
-        {
+        if !gens.iter().flatten().all(|x| x.is_finite()) {
             return None;
         }
-        st.gens.extend_from_slice(gens);
+        st.gens.extend(gens.iter().map(|&g| AGen::constant(g)));
         st.hull = affine::hull(&st.gens);
         Some(st)
     }
