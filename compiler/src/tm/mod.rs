@@ -227,13 +227,6 @@ fn reference_tm_remembered<const N: usize>(
     rf.map(|t| lift(&t, order))
 }
 
-fn strip<const N: usize>(x: &[TmN<N>; 9]) -> [TmN<N>; 9] {
-    x.map(|mut t| {
-        t.r = Iv::point(0.0);
-        t
-    })
-}
-
 fn picard<const N: usize>(
     p: &Params,
     rf: &FieldRef<TmN<N>>,
@@ -241,8 +234,13 @@ fn picard<const N: usize>(
     x: &[TmN<N>; 9],
     h: f64,
 ) -> [TmN<N>; 9] {
-    let f = model::deviation_field(p, rf, x);
-    core::array::from_fn(|i| f[i].integrate_tau().scale_h(h) + &p0[i])
+    let mut f = model::deviation_field(p, rf, x);
+    for (fi, q) in f.iter_mut().zip(p0) {
+        fi.integrate_tau_assign();
+        fi.scale_assign(h);
+        *fi += q;
+    }
+    f
 }
 
 /// [`picard`] on the polynomial parts (`poly::Guess`): the same
@@ -255,16 +253,14 @@ fn guess_picard<const N: usize>(
     h: f64,
 ) -> [TmN<N>; 9] {
     let xg: [poly::Guess<N>; 9] = core::array::from_fn(|i| poly::Guess::of(&x[i]));
-    let f = model::deviation_field(p, rf, &xg);
-    strip(&core::array::from_fn(|i| {
-        f[i].0.integrate_tau().scale_h(h) + &p0[i]
-    }))
-}
-
-impl<const N: usize> TmN<N> {
-    fn scale_h(self, h: f64) -> TmN<N> {
-        crate::scalar::Scalar::scale(self, h)
+    let mut f = model::deviation_field(p, rf, &xg).map(|g| g.0);
+    for (fi, q) in f.iter_mut().zip(p0) {
+        fi.integrate_tau_assign();
+        fi.scale_assign(h);
+        *fi += q;
+        fi.r = Iv::point(0.0);
     }
+    f
 }
 
 /// Validated Taylor-model flow over one step from the polynomials `p0`

@@ -709,29 +709,31 @@ impl<const N: usize, const T: usize> TmN<N, T> {
     }
 
     /// `∫_0^τ self(ξ, σ) dσ` over `τ ∈ [0, 1]`.
-    pub fn integrate_tau(&self) -> Self {
+    ///
+    /// In the model's own storage: the Picard operator's integrals, on
+    /// nine models per application, once made a zeroed and a copied model
+    /// each.
+    pub fn integrate_tau_assign(&mut self) {
         const { assert!(T == KT + 1, "a model in τ") };
-        let mut out = Self::zero();
+        const { assert!(KT == 3) };
         let mut drop = 0.0f64;
         let mut err = 0.0f64;
         for m in 0..Self::NMON {
-            for k in 0..=KT {
-                let c = self.c[at::<T>(m, k)];
-                if k == KT {
-                    // ξ^m τ^{KT+1}/(KT+1): |.| ≤ |c|/(KT+1).
-                    drop += c.abs() / T as f64;
-                } else {
-                    let v = c / (k + 1) as f64;
-                    err += v.abs();
-                    out.c[at::<T>(m, k + 1)] = v;
-                }
-            }
+            let row = at::<T>(m, 0);
+            let c: [f64; 4] = core::array::from_fn(|k| self.c[row + k]);
+            // (In the order of `k`, as the sums below always were.)
+            let v = [c[0], c[1] / 2.0, c[2] / 3.0];
+            err += v[0].abs();
+            err += v[1].abs();
+            err += v[2].abs();
+            // ξ^m τ^{KT+1}/(KT+1): |.| ≤ |c|/(KT+1).
+            drop += c[3].abs() / T as f64;
+            self.c[row] = 0.0;
+            self.c[row + 1..row + 4].copy_from_slice(&v);
         }
-        out.d = self.d;
         // ∫_0^τ ρ(σ) dσ with ρ(σ) ∈ r and τ ∈ [0, 1] lies in hull(0, r).
         let ri = Iv::new(self.r.lo.min(0.0), self.r.hi.max(0.0));
-        out.r = ri + Iv::sym(up(up(drop * (1.0 + SUM)) + err * ERR) + TINY);
-        out
+        self.r = ri + Iv::sym(up(up(drop * (1.0 + SUM)) + err * ERR) + TINY);
     }
 
     /// `self * s` for a double `s`.
@@ -741,11 +743,16 @@ impl<const N: usize, const T: usize> TmN<N, T> {
 
     /// [`Self::scale_exact_err`] of a model the caller gives up (no copy).
     fn scaled(mut self, s: f64) -> Self {
+        self.scale_assign(s);
+        self
+    }
+
+    /// [`Self::scaled`] in place.
+    pub fn scale_assign(&mut self, s: f64) {
         let r = self.r;
         self.scale_coefs(s);
         let a = abs_sum(self.live());
         self.r = r * Iv::point(s) + Iv::sym(up(a * ERR) + TINY);
-        self
     }
 
     /// The live coefficients (order `d`: a prefix).
