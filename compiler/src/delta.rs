@@ -601,7 +601,7 @@ fn forcing_of(p: &Params, rd: &FieldRef<Dual<Tm1>>, rec: &FlowRecord) -> Option<
     let g = model::deviation_field(p, rd, &ed);
     let cols: [[Tm1; 9]; 9] =
         core::array::from_fn(|i| core::array::from_fn(|j| if j < 6 { g[i].d[j] } else { zero }));
-    let b = AffM::from_tms(&cols)?;
+    let b = AffM::from_tms(core::array::from_fn(|i| &cols[i]))?;
     b.is_finite().then_some(b)
 }
 

@@ -72,7 +72,9 @@ impl AffM {
     /// From Taylor models `J_ij(ξ, τ)`: constant and `ξ`-linear coefficients
     /// at `τ⁰` kept, everything else (τ-dependence, quadratic terms,
     /// remainder) bounded by the range of the rest.
-    pub fn from_tms<const N: usize, const T: usize>(j: &[[TmN<N, T>; 9]; 9]) -> Option<AffM> {
+    /// (Rows by reference: the Jacobian's are the partials of the field's
+    /// duals, where they stay.)
+    pub fn from_tms<const N: usize, const T: usize>(j: [&[TmN<N, T>; 9]; 9]) -> Option<AffM> {
         let mut out = AffM {
             a0: M9::zeros(),
             ai: [M9::zeros(); 9],

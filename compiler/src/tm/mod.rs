@@ -233,8 +233,10 @@ fn picard<const N: usize>(
     p0: &[TmN<N>; 9],
     x: &[TmN<N>; 9],
     h: f64,
-) -> [TmN<N>; 9] {
-    let mut f = model::deviation_field(p, rf, x);
+) -> Models<N> {
+    // Into a box allocated first, so that the field's nine models are
+    // written where they stay (the flow that validates is kept boxed).
+    let mut f = Box::write(Box::new_uninit(), model::deviation_field(p, rf, x));
     for (fi, q) in f.iter_mut().zip(p0) {
         fi.integrate_tau_assign();
         fi.scale_assign(h);
@@ -428,10 +430,7 @@ fn validate<const N: usize>(
         // the field's Lipschitz bound), hence in Φ(x + winf) ⊆ y: a
         // narrower model than x + d, around a polynomial one application
         // closer to the fixed point (a better start for the next guess).
-        return Some(Validated {
-            flow: Box::new(y),
-            w: d,
-        });
+        return Some(Validated { flow: y, w: d });
     }
     *w = core::array::from_fn(|i| d[i].hull(winf[i]));
     None
@@ -463,9 +462,9 @@ fn tm_jacobian<const N: usize, const S: usize>(
     let xd: [Dual<poly::TmN<N, 1>>; 9] =
         core::array::from_fn(|i| Dual::var(x[i].folded::<N>(order).add_iv(Iv::sym(zstep[i])), i));
     let out = model::deviation_field(p, &rd, &xd);
-    let jt: [[poly::TmN<N, 1>; 9]; 9] = core::array::from_fn(|i| out[i].d);
+    let jt: [&[poly::TmN<N, 1>; 9]; 9] = core::array::from_fn(|i| &out[i].d);
     if cfg.affine_errors {
-        let mut a = AffM::from_tms(&jt).ok_or(StepFail::Retry)?;
+        let mut a = AffM::from_tms(jt).ok_or(StepFail::Retry)?;
         // Entrywise, keep whichever enclosure wraps less: the affine one
         // (wrapped part `r`) or the interval over the a-priori box (mid
         // ± rad). Each encloses J_ij along every solution, for each ξ.
