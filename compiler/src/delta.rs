@@ -436,13 +436,15 @@ const P_CAP: [f64; 6] = [0.2, 0.2, 0.02, 0.8, 0.8, 0.08];
 
 /// Bounds on the second derivatives of `G` over a hover step's
 /// deviations grown by [`U_CAP`] and `p ∈ [−P_CAP, P_CAP]` (entrywise
-/// magnitudes; `ee[i][j][k] ≥ |∂²G_i/∂e_j∂e_k|`, `pe[i][j][m] ≥
-/// |∂²G_i/∂e_j∂p_m|`, `pp[i][j][m] ≥ |∂²G_i/∂p_j∂p_m|`), and `dp ≥ |D_p
-/// G|` there: with them a flight's `ΔJ` and `ΔB` are contractions.
+/// magnitudes; `ee[k][9 i + j] ≥ |∂²G_i/∂e_j∂e_k|`, `pe[m][9 i + j] ≥
+/// |∂²G_i/∂e_j∂p_m|`, `pp[m][6 i + j] ≥ |∂²G_i/∂p_j∂p_m|`), and `dp ≥
+/// |D_p G|` there: with them a flight's `ΔJ` and `ΔB` are contractions
+/// ([`Curvature::shifts`]; stored by the contracted index, so that every
+/// entry's sum runs in its own lane).
 struct Curvature {
-    ee: [[[f64; 9]; 9]; 9],
-    pe: [[[f64; 6]; 9]; 9],
-    pp: [[[f64; 6]; 6]; 9],
+    ee: [[f64; 81]; 9],
+    pe: [[f64; 81]; 6],
+    pp: [[f64; 54]; 6],
     dp: M9,
     /// `D_e G` over the same boxes (the first evaluation's inner
     /// partials): every Jacobian of a flight within the caps, for its
@@ -500,20 +502,14 @@ impl Curvature {
             &ff.ee,
             &core::array::from_fn(|k| d2(Dual::var(eb[k], k), k, one)),
         );
-        let ee = core::array::from_fn(|i| {
-            core::array::from_fn(|j| core::array::from_fn(|k| g[i].d[k].d[j].mag()))
-        });
+        let ee = core::array::from_fn(|k| core::array::from_fn(|q| g[q / 9].d[k].d[q % 9].mag()));
         let jac = core::array::from_fn(|i| g[i].v.d);
         let e_inner: [D2; 9] = core::array::from_fn(|k| D2::konst(Dual::var(eb[k], k)));
         let g = model::deviation_field(p, &ff.pe, &e_inner);
-        let pe = core::array::from_fn(|i| {
-            core::array::from_fn(|j| core::array::from_fn(|m| g[i].d[m].d[j].mag()))
-        });
+        let pe = core::array::from_fn(|m| core::array::from_fn(|q| g[q / 9].d[m].d[q % 9].mag()));
         let e_konst: [D2; 9] = core::array::from_fn(|k| D2::konst(Dual::konst(eb[k])));
         let g = model::deviation_field(p, &ff.pp, &e_konst);
-        let pp = core::array::from_fn(|i| {
-            core::array::from_fn(|j| core::array::from_fn(|m| g[i].d[m].d[j].mag()))
-        });
+        let pp = core::array::from_fn(|m| core::array::from_fn(|q| g[q / 6].d[m].d[q % 6].mag()));
         let dp = M9::from_fn(|i, j| if j < 6 { g[i].v.d[j].mag() } else { 0.0 });
         let c = Curvature {
             ee,
@@ -525,9 +521,8 @@ impl Curvature {
         let finite =
             c.ee.iter()
                 .flatten()
-                .flatten()
-                .chain(c.pe.iter().flatten().flatten())
-                .chain(c.pp.iter().flatten().flatten())
+                .chain(c.pe.iter().flatten())
+                .chain(c.pp.iter().flatten())
                 .chain(c.dp.iter())
                 .all(|x| x.is_finite())
                 && c.jac.iter().flatten().all(|x| x.is_finite());
@@ -540,14 +535,27 @@ impl Curvature {
     /// `ΔB_ij ≤ Σ_m pp_ijm |p_m|`.
     fn shifts(&self, ubar: &[f64; 9], pv: &[Iv; 6]) -> (M9, M9, M9) {
         let pm: [f64; 6] = core::array::from_fn(|m| pv[m].mag());
+        // Each entry's sum in the order of its index, from −0.0 as
+        // `Iterator::sum` (the bits of the sums written per entry).
+        fn contract<const Q: usize, const K: usize>(t: &[[f64; Q]; K], v: &[f64]) -> [f64; Q] {
+            let mut a = [-0.0f64; Q];
+            for (row, &x) in t.iter().zip(v) {
+                for q in 0..Q {
+                    a[q] += row[q] * x;
+                }
+            }
+            a
+        }
+        let a = contract(&self.ee, ubar);
+        let b = contract(&self.pe, &pm);
+        let c = contract(&self.pp, &pm);
         let dj = M9::from_fn(|i, j| {
-            let a: f64 = (0..9).map(|k| self.ee[i][j][k] * ubar[k]).sum();
-            let b: f64 = (0..6).map(|m| self.pe[i][j][m] * pm[m]).sum();
-            up(up(a * (1.0 + 1e-12)) + up(b * (1.0 + 1e-12)))
+            let q = 9 * i + j;
+            up(up(a[q] * (1.0 + 1e-12)) + up(b[q] * (1.0 + 1e-12)))
         });
         let db = M9::from_fn(|i, j| {
             if j < 6 {
-                up((0..6).map(|m| self.pp[i][j][m] * pm[m]).sum::<f64>() * (1.0 + 1e-12))
+                up(c[6 * i + j] * (1.0 + 1e-12))
             } else {
                 0.0
             }
@@ -609,7 +617,8 @@ fn forcing_of(p: &Params, rd: &FieldRef<Dual<Tm1>>, rec: &FlowRecord) -> Option<
 /// flipped; the radii stay).
 #[inline]
 fn mirrored_affm(a: &AffM, sl: &[f64; 9], sr: &[f64; 9]) -> AffM {
-    let flip = |m: &M9| M9::from_fn(|i, j| m[(i, j)] * (sl[i] * sr[j]));
+    let sign = M9::from_fn(|i, j| sl[i] * sr[j]);
+    let flip = |m: &M9| m.component_mul(&sign);
     AffM {
         a0: flip(&a.a0),
         ai: core::array::from_fn(|v| flip(&a.ai[v])),
