@@ -18,9 +18,9 @@
 //! # The bound, one step `[t0, t1]` of the hover's piece
 //!
 //! For every `ξ`: `δ(t0) ∈ d0 + D ξ + Z` with `Z = {Σ_j g_j η_j : η ∈
-//! [−1, 1]^m}` (generators constant in `ξ`: see [`Delta::gens`]). Over the step every hover deviation from the
-//! piece lies in the step's box (`FlowRecord::dev`), and `δ' = J_d(t) δ +
-//! b(t)` with
+//! [−1, 1]^m}` (generators constant in `ξ`: see [`Delta::gens`]). Over
+//! the step every hover deviation from the piece lies in the step's box
+//! (`FlowRecord::dev`), and `δ' = J_d(t) δ + b(t)` with
 //!
 //! * `J_d = ∫₀¹ D_e G(e_h + σ δ, p_d) dσ`, once an a-priori bound `|δ| ≤
 //!   Ū` over the step holds (`opening::delta_step`, from the bound at

@@ -709,10 +709,15 @@ impl<const N: usize, const T: usize> TmN<N, T> {
     }
 
     /// `∫_0^τ self(ξ, σ) dσ` over `τ ∈ [0, 1]`.
-    ///
-    /// In the model's own storage: the Picard operator's integrals, on
-    /// nine models per application, once made a zeroed and a copied model
-    /// each.
+    pub fn integrate_tau(&self) -> Self {
+        let mut out = *self;
+        out.integrate_tau_assign();
+        out
+    }
+
+    /// [`Self::integrate_tau`] in the model's own storage: the Picard
+    /// operator's integrals, on nine models per application, once made a
+    /// zeroed and a copied model each.
     pub fn integrate_tau_assign(&mut self) {
         const { assert!(T == KT + 1, "a model in τ") };
         const { assert!(KT == 3) };
