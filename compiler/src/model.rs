@@ -254,13 +254,19 @@ impl<S: Scalar> Trig<S> {
 
 /// Commanded inputs of the closed loop: `(gamma, omega)`, and `b3`.
 ///
-/// `e_r = r_d - r`, `e_v = r_d' - r'` (desired minus actual), `att` the
-/// actual `(phi, theta, psi)` and `tr` its [`Trig`].
+/// `d_r = r - r_d`, `d_v = r' - r_d'` (actual minus desired: the
+/// deviation, which the reach engine holds, so that it is not negated
+/// into new models per evaluation), `att` the actual `(phi, theta, psi)`
+/// and `tr` its [`Trig`]. MODEL.md's errors are `e_r = −d_r`, `e_v =
+/// −d_v`; each enters through a scaling, and `e · k = d · (−k)` exactly
+/// (IEEE rounding is symmetric in sign, and so is the outward rounding
+/// of the remainders), so the values are those of the desired-minus-actual
+/// form bit for bit.
 pub fn controller<S: Scalar>(
     p: &Params,
     rf: &FieldRef<S>,
-    e_r: &[S; 3],
-    e_v: &[S; 3],
+    d_r: &[S; 3],
+    d_v: &[S; 3],
     att: &[S; 3],
     tr: &Trig<S>,
 ) -> (S, [S; 3], [Shared<S>; 3]) {
@@ -275,12 +281,12 @@ pub fn controller<S: Scalar>(
     ];
     // MODEL.md's `kp_z <b3, e_r> + kd_z <b3, e_v>` as one inner product
     // (it is linear in its second argument).
-    let e_z: [S; 3] = core::array::from_fn(|i| e_r[i].scale(p.kp_z) + e_v[i].scale(p.kd_z));
+    let e_z: [S; 3] = core::array::from_fn(|i| d_r[i].scale(-p.kp_z) + d_v[i].scale(-p.kd_z));
     let dot = b3[0].mul_by(&e_z[0]) + b3[1].mul_by(&e_z[1]) + b3[2].mul_by(&e_z[2]);
     let gamma = rf.gamma_ff + dot.scale(p.mass);
     let g = S::cst(G);
-    let phi_c = rf.phi_d - (e_r[1].scale(p.kp_xy) + e_v[1].scale(p.kd_xy)) / &g;
-    let theta_c = rf.theta_d + (e_r[0].scale(p.kp_xy) + e_v[0].scale(p.kd_xy)) / &g;
+    let phi_c = rf.phi_d - (d_r[1].scale(-p.kp_xy) + d_v[1].scale(-p.kd_xy)) / &g;
+    let theta_c = rf.theta_d + (d_r[0].scale(-p.kp_xy) + d_v[0].scale(-p.kd_xy)) / &g;
     let omega = [
         rf.omega_ff[0] + (phi_c - &att[0]).scale(p.k_att),
         rf.omega_ff[1] + (theta_c - &att[1]).scale(p.k_att),
@@ -319,11 +325,11 @@ pub fn plant<S: Scalar>(
 
 /// The closed-loop vector field at absolute state `x` with reference `rf`.
 pub fn closed_loop<S: Scalar>(p: &Params, rf: &RefPoint<S>, x: &[S; 9]) -> [S; 9] {
-    let e_r = [rf.pos[0] - x[0], rf.pos[1] - x[1], rf.pos[2] - x[2]];
-    let e_v = [rf.vel[0] - x[3], rf.vel[1] - x[4], rf.vel[2] - x[5]];
+    let d_r = [x[0] - rf.pos[0], x[1] - rf.pos[1], x[2] - rf.pos[2]];
+    let d_v = [x[3] - rf.vel[0], x[4] - rf.vel[1], x[5] - rf.vel[2]];
     let att = [x[6], x[7], x[8]];
     let tr = Trig::of(&att);
-    let (gamma, omega, b3) = controller(p, &rf.ff, &e_r, &e_v, &att, &tr);
+    let (gamma, omega, b3) = controller(p, &rf.ff, &d_r, &d_v, &att, &tr);
     let (acc, rates) = plant(p, &tr, &gamma, omega, &b3);
     [
         x[3], x[4], x[5], acc[0], acc[1], acc[2], rates[0], rates[1], rates[2],
@@ -334,11 +340,11 @@ pub fn closed_loop<S: Scalar>(p: &Params, rf: &RefPoint<S>, x: &[S; 9]) -> [S; 9
 /// `x_ref = (r_d, r_d', phi_d, theta_d, 0)`: returns `e'`. Zero at `e = 0`
 /// (exactly, in real arithmetic). The reach engine's only entry point.
 pub fn deviation_field<S: Scalar>(p: &Params, rf: &FieldRef<S>, e: &[S; 9]) -> [S; 9] {
-    let e_r = [-e[0], -e[1], -e[2]];
-    let e_v = [-e[3], -e[4], -e[5]];
     let att = [rf.phi_d + &e[6], rf.theta_d + &e[7], e[8]];
     let tr = Trig::of(&att);
-    let (gamma, omega, b3) = controller(p, rf, &e_r, &e_v, &att, &tr);
+    let (d_r, rest) = e.split_first_chunk::<3>().expect("9 = 3 + 6");
+    let d_v = rest.first_chunk::<3>().expect("6 ≥ 3");
+    let (gamma, omega, b3) = controller(p, rf, d_r, d_v, &att, &tr);
     let (acc, rates) = plant(p, &tr, &gamma, omega, &b3);
     let [a0, a1, a2] = acc;
     let [r0, r1, r2] = rates;
@@ -380,10 +386,10 @@ pub fn rhs(p: &Params, leg: &Leg, t: f64, x: &[f64; 9]) -> [f64; 9] {
 /// Commanded `(gamma, omega)` at time `t` and state `x` (f64).
 pub fn inputs(p: &Params, leg: &Leg, t: f64, x: &[f64; 9]) -> (f64, [f64; 3]) {
     let rf = reference(p, leg, t);
-    let e_r = [rf.pos[0] - x[0], rf.pos[1] - x[1], rf.pos[2] - x[2]];
-    let e_v = [rf.vel[0] - x[3], rf.vel[1] - x[4], rf.vel[2] - x[5]];
+    let d_r = [x[0] - rf.pos[0], x[1] - rf.pos[1], x[2] - rf.pos[2]];
+    let d_v = [x[3] - rf.vel[0], x[4] - rf.vel[1], x[5] - rf.vel[2]];
     let att = [x[6], x[7], x[8]];
-    let (gamma, omega, _) = controller(p, &rf.ff, &e_r, &e_v, &att, &Trig::of(&att));
+    let (gamma, omega, _) = controller(p, &rf.ff, &d_r, &d_v, &att, &Trig::of(&att));
     (gamma, omega)
 }
 
