@@ -202,13 +202,8 @@ impl Delta {
         // Within the p cap, the hover's Jacobian over its box grown by
         // `U_CAP` holds the flight's (mirrored: `S J S`).
         let limit: [f64; 9] = core::array::from_fn(|k| U_CAP * prob.guard[k]);
-        let shared: Option<[[Iv; 9]; 9]> = p_capped.then(|| {
-            let j = &hs.curv.jac;
-            core::array::from_fn(|i| {
-                core::array::from_fn(|k| if s[i] * s[k] < 0.0 { -j[i][k] } else { j[i][k] })
-            })
-        });
-        let (over, _, jac_iv) = opening::delta_step(
+        let shared = p_capped.then_some(&hs.shared);
+        let (over, _, own) = opening::delta_step(
             p,
             rf_iv,
             &hover,
@@ -216,22 +211,30 @@ impl Delta {
             t0,
             t1,
             beta,
-            shared.as_ref().map(|j| (j, &limit)),
+            shared
+                .and_then(|sh| sh.growth.as_ref())
+                .map(|g| (g, &limit)),
         )?;
         // Every segment e_h + σ δ over the step lies in `around` (and in
-        // the box of `jac_iv`, which holds it).
+        // the box of the Jacobian that served, which holds it).
         let around: [Iv; 9] = core::array::from_fn(|i| hover[i] + Iv::sym(over[i]));
-        let jac0 = MR::from_iv(&jac_iv);
-        if !jac0.is_finite() {
-            return None;
-        }
-        let n_abs = (jac0.mid.abs() + jac0.rad) * h;
-        let norm = reach::row_sum_norm(&n_abs);
-        if !(norm < MAX_STEP_NORM) {
-            return None;
-        }
-        let e_d = tm::exp_minus_identity(&n_abs, norm);
-        let (jc, wm) = first_order(&jac0, &e_d);
+        let (e_d, jc, wm) = match (own, shared) {
+            (Some(jac_iv), _) => first_order_of(&MR::from_iv(&jac_iv), h)?,
+            // The hover's (mirrored: `S J S`, whose midpoints are `S mid
+            // S` exactly and whose radii and magnitudes are the same).
+            (None, Some(sh)) => {
+                let (e_d, jc, wm) = sh.first.as_ref()?;
+                let jc = M9::from_fn(|i, k| {
+                    if s[i] * s[k] < 0.0 {
+                        -jc[(i, k)]
+                    } else {
+                        jc[(i, k)]
+                    }
+                });
+                (*e_d, jc, *wm)
+            }
+            (None, None) => return None,
+        };
         // Within the caps, from the hover's curvature bounds (shared by
         // every flight); otherwise for this flight alone.
         let capped = p_capped && (0..9).all(|k| over[k] <= U_CAP * prob.guard[k]);
@@ -411,6 +414,37 @@ fn propagate_body(gens: &[[f64; 9]], m: &AffM, sai: &M9) -> (Vec<[f64; 9]>, [f64
     (out, res)
 }
 
+/// `(E_d, J_c, W)` of a step of length `h` over which every Jacobian
+/// along the flight lies in `jac0`: `E_d ≥ exp(h A) − I`, `A = |J_c| +
+/// ρ`, and [`first_order`]'s `J_c`, `W`. `None` if `jac0` is not finite
+/// or `h ‖A‖∞` is not below [`MAX_STEP_NORM`].
+fn first_order_of(jac0: &MR, h: f64) -> Option<(M9, M9, M9)> {
+    if !jac0.is_finite() {
+        return None;
+    }
+    let n_abs = (jac0.mid.abs() + jac0.rad) * h;
+    let norm = reach::row_sum_norm(&n_abs);
+    if !(norm < MAX_STEP_NORM) {
+        return None;
+    }
+    let e_d = tm::exp_minus_identity(&n_abs, norm);
+    let (jc, wm) = first_order(jac0, &e_d);
+    Some((e_d, jc, wm))
+}
+
+/// What a flight within the caps takes of a hover step from the hover's
+/// Jacobian over its box grown by [`U_CAP`] (`Curvature::jac`), computed
+/// once per hover step: the comparison system's growth
+/// (`opening::Growth`) and [`first_order_of`] it. A mirror `S J S`
+/// changes neither (they depend on the diagonal's upper bounds and on
+/// magnitudes), but for `J_c`'s signs, which each flight's piece flips.
+/// (Each flight's step computed them again: two bounds of `exp` and the
+/// comparison bounds per piece and step.)
+struct SharedStep {
+    growth: Option<opening::Growth>,
+    first: Option<(M9, M9, M9)>,
+}
+
 /// A step of the hover's piece and, for each `ξ`, `𝔅(ξ) ∋ D_p G(e, 0)`
 /// for every `e` of the step's `x ± zstep` (columns 0..6: `p = (acc,
 /// jerk)`; the others zero).
@@ -423,6 +457,7 @@ pub(crate) struct HoverStep {
     /// them again, 8% of `Delta::step`).
     m_sai: M9,
     b_sai: M9,
+    shared: SharedStep,
 }
 
 /// How far a flight's difference may be from the hover (relative to the
@@ -585,12 +620,17 @@ impl HoverStep {
         let b = forcing_of(p, &ff.b, &rec)?;
         let curv = Curvature::over(p, &rec.dev, guard, ff)?;
         let (m_sai, b_sai) = (rec.m.sum_abs_ai(), b.sum_abs_ai());
+        let shared = SharedStep {
+            growth: opening::Growth::of(&curv.jac, rec.t0, rec.t1),
+            first: first_order_of(&MR::from_iv(&curv.jac), rec.t1 - rec.t0),
+        };
         Some(HoverStep {
             rec,
             b,
             curv,
             m_sai,
             b_sai,
+            shared,
         })
     }
 }

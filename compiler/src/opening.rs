@@ -692,38 +692,22 @@ fn mul_up(m: &M9, v: &[f64; 9]) -> [f64; 9] {
 }
 
 /// [`delta_step`]'s bounds: over the step, at its end, and the interval
-/// Jacobian that validated the first.
-pub(crate) type StepBound = ([f64; 9], [f64; 9], [[Iv; 9]; 9]);
+/// Jacobian that validated the first (`None`: the shared one).
+pub(crate) type StepBound = ([f64; 9], [f64; 9], Option<[[Iv; 9]; 9]>);
 
-/// One step of the bound on `|δ|` (module doc): from `u0` at `t0`, the
-/// bound over `[t0, t1]`, the one at `t1` and the interval Jacobian over
-/// a box holding `e` grown by the first (it validated it); `rf` is the
-/// flight's reference over the step, `e` the hover's deviations, and
-/// `beta`, if given, a bound on `|b|` there (otherwise computed). With
-/// `shared = (J, Ū)`, where `J` holds every Jacobian of the flight over
-/// `e + [−Ū, Ū]` (`delta`: the hover's, within the caps), one bound from
-/// `J` serves if it lies strictly inside `Ū`; only otherwise is the
-/// Jacobian evaluated over boxes of its own.
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn delta_step(
-    p: &Params,
-    rf: &RefPoint<Iv>,
-    e: &[Iv; 9],
-    u0: &[f64; 9],
-    t0: f64,
-    t1: f64,
-    beta: Option<[f64; 9]>,
-    shared: Option<(&[[Iv; 9]; 9], &[f64; 9])>,
-) -> Option<StepBound> {
-    let beta = match beta {
-        Some(b) => b,
-        None => forcing(p, rf, e)?.map(|b| b.mag()),
-    };
-    let (h_lo, h_hi) = ((t1 - t0).next_down().max(0.0), (t1 - t0).next_up());
-    let base: [f64; 9] = core::array::from_fn(|i| up(u0[i] + up(h_hi * beta[i])));
-    // The bounds over the step and at its end from `j` (they hold if the
-    // first is strictly inside a box over which `j` holds).
-    let from = |j: &[[Iv; 9]; 9]| -> Option<([f64; 9], [f64; 9])> {
+/// The comparison system's growth over a step from an interval Jacobian
+/// `j` (module doc): `ex ≥ e^{N h}` entrywise and `decay ≥ e^{−c h}`.
+/// It depends on `j` through `Ā` alone (upper bounds on the diagonal,
+/// magnitudes elsewhere), which a mirror `S J S` leaves as it is.
+pub(crate) struct Growth {
+    ex: M9,
+    decay: f64,
+}
+
+impl Growth {
+    /// `None` if `Ā` is not finite or `‖N h‖∞ ≥ 1`.
+    pub(crate) fn of(j: &[[Iv; 9]; 9], t0: f64, t1: f64) -> Option<Growth> {
+        let (h_lo, h_hi) = ((t1 - t0).next_down().max(0.0), (t1 - t0).next_up());
         let a = M9::from_fn(|i, k| if i == k { j[i][i].hi } else { j[i][k].mag() });
         if !a.iter().all(|x| x.is_finite()) {
             return None;
@@ -744,30 +728,67 @@ pub(crate) fn delta_step(
         }
         // e^{N h} ≤ I + (exp(N h) − I)'s upper bound.
         let ex = M9::identity() + tm::exp_minus_identity(&nh, norm);
-        let mul = |v: &[f64; 9]| mul_up(&ex, v);
-        let over = mul(&base);
         // e^{−c h} ≤ exp(−c h_lo), libm's exp within an ulp or two.
         let decay = ((-(c * h_lo).next_down()).exp() * (1.0 + 1e-13)).min(1.0);
+        Some(Growth { ex, decay })
+    }
+
+    /// The bounds over the step and at its end, from `u0` at its start
+    /// and `|b| ≤ beta` over it (they hold if the first is strictly inside
+    /// a box over which the Jacobian holds).
+    fn bounds(&self, u0: &[f64; 9], beta: &[f64; 9], t0: f64, t1: f64) -> ([f64; 9], [f64; 9]) {
+        let h_hi = (t1 - t0).next_up();
+        let base: [f64; 9] = core::array::from_fn(|i| up(u0[i] + up(h_hi * beta[i])));
+        let mul = |v: &[f64; 9]| mul_up(&self.ex, v);
+        let over = mul(&base);
         let grown = mul(u0);
-        let forced = mul(&beta);
-        let end = core::array::from_fn(|i| up(decay * grown[i] + up(h_hi * forced[i])));
-        Some((over, end))
+        let forced = mul(beta);
+        let end = core::array::from_fn(|i| up(self.decay * grown[i] + up(h_hi * forced[i])));
+        (over, end)
+    }
+}
+
+/// One step of the bound on `|δ|` (module doc): from `u0` at `t0`, the
+/// bound over `[t0, t1]`, the one at `t1` and the interval Jacobian over
+/// a box holding `e` grown by the first (it validated it); `rf` is the
+/// flight's reference over the step, `e` the hover's deviations, and
+/// `beta`, if given, a bound on `|b|` there (otherwise computed). With
+/// `shared = (G, Ū)`, `G` the [`Growth`] of a `J` that holds every
+/// Jacobian of the flight over `e + [−Ū, Ū]` (`delta`: the hover's,
+/// within the caps, its growth computed once per hover step), one bound
+/// from `J` serves if it lies strictly inside `Ū`; only otherwise is the
+/// Jacobian evaluated over boxes of its own.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn delta_step(
+    p: &Params,
+    rf: &RefPoint<Iv>,
+    e: &[Iv; 9],
+    u0: &[f64; 9],
+    t0: f64,
+    t1: f64,
+    beta: Option<[f64; 9]>,
+    shared: Option<(&Growth, &[f64; 9])>,
+) -> Option<StepBound> {
+    let beta = match beta {
+        Some(b) => b,
+        None => forcing(p, rf, e)?.map(|b| b.mag()),
     };
     let inside = |over: &[f64; 9], ubar: &[f64; 9]| (0..9).all(|i| over[i] < ubar[i]);
-    if let Some((j, ubar)) = shared {
-        if let Some((over, end)) = from(j) {
-            if inside(&over, ubar) {
-                return Some((over, end, *j));
-            }
+    if let Some((g, ubar)) = shared {
+        let (over, end) = g.bounds(u0, &beta, t0, t1);
+        if inside(&over, ubar) {
+            return Some((over, end, None));
         }
     }
+    let h_hi = (t1 - t0).next_up();
+    let base: [f64; 9] = core::array::from_fn(|i| up(u0[i] + up(h_hi * beta[i])));
     let mut ubar: [f64; 9] = core::array::from_fn(|i| 2.0 * base[i] + 1e-300);
     for _ in 0..12 {
         let s: [Iv; 9] = core::array::from_fn(|i| e[i] + Iv::sym(ubar[i]));
         let j = reach::jacobian_iv(p, rf, &s);
-        let (over, end) = from(&j)?;
+        let (over, end) = Growth::of(&j, t0, t1)?.bounds(u0, &beta, t0, t1);
         if inside(&over, &ubar) {
-            return Some((over, end, j));
+            return Some((over, end, Some(j)));
         }
         ubar = core::array::from_fn(|i| 2.0 * over[i].max(ubar[i]));
     }
