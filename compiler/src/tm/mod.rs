@@ -777,7 +777,7 @@ impl TmState {
         let mut st = self.clone();
         st.last = None;
         for (i, _) in s.iter().enumerate().filter(|(_, &si)| si < 0.0) {
-            st.poly[i] = -st.poly[i];
+            crate::scalar::Scalar::neg_assign(&mut st.poly[i]);
             for g in st.gens.iter_mut() {
                 g.g[i] = -g.g[i];
                 for k in 0..9 {
@@ -866,7 +866,17 @@ impl TmState {
     /// component's rounding joins as one axis generator). `None` unless
     /// everything is finite.
     pub fn shifted(&self, d0: &[f64; 9], dm: &lohner::M9, gens: &[[f64; 9]]) -> Option<TmState> {
-        let mut st = self.clone();
+        // (The generators gathered in one vector of the final length: the
+        // clone's, of exact capacity, was reallocated by the first push,
+        // copying hundreds of 720-byte generators.)
+        let mut all = Vec::with_capacity(self.gens.len() + 9 + gens.len());
+        all.extend_from_slice(&self.gens);
+        let mut st = TmState {
+            poly: self.poly,
+            gens: all,
+            hull: self.hull,
+            last: self.last.clone(),
+        };
         for i in 0..9 {
             let t = &mut st.poly[i];
             let c = t.coef(0, 0);
