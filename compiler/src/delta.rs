@@ -103,7 +103,7 @@ pub(crate) struct Delta {
     pub(crate) d0: [f64; 9],
     pub(crate) dm: M9,
     /// `Z`'s generators, constant in `ξ`: the step's map `M(ξ) = M0 +
-    /// Σ ξ_i M_i ± R` keeps `M0 g` and boxes `(Σ|M_i| + R)|g|`
+    /// Σ ξ_i M_i ± R` keeps `M0 g` and boxes `Σ_i |M_i g| + R |g|`
     /// ([`propagate`]). Generators affine in `ξ` as the Taylor-model
     /// engine keeps them (`affine::propagate`) cost nineteen times the
     /// products per generator and ten times the storage, and here bought
@@ -407,6 +407,8 @@ fn propagate_body(gens: &[[f64; 9]], m: &AffM, sai: &M9) -> (Vec<[f64; 9]>, [f64
     let s = reach::zono_hull(gens);
     let wrap = mul_up(&m.r, &s);
     let round = mul_up(&(m.a0.abs() + sai), &s);
+    // (Sums of at most 9 (n + 2) non-negative terms: within 1e-12 for
+    // the n ≤ MAX_GENERATORS + 9 generators a step carries.)
     let res = core::array::from_fn(|r| {
         let xi: f64 = (0..9).map(|v| acc[9 * v + r]).sum::<f64>() + axes[r];
         up(up(up(xi * (1.0 + 1e-12)) + wrap[r]) + up(round[r] * ERR))
