@@ -501,7 +501,7 @@ fn tm_jacobian<const N: usize, const S: usize>(
 
 struct StepOut<const N: usize> {
     step: TubeStep,
-    poly: [TmN<N>; 9],
+    poly: Models<N>,
     gens: Vec<AGen>,
     /// The flow's validated model over the step.
     flow: Models<N>,
@@ -622,23 +622,23 @@ fn try_step<const N: usize>(
     if !lo.iter().chain(hi.iter()).all(|v| v.is_finite()) {
         return Err(StepFail::Diverged);
     }
-    // Step end: polynomial part and fresh remainder.
-    let mut new_poly = [TmN::<N>::zero(); 9];
+    // Step end: polynomial part and fresh remainder (in a box: the step's
+    // result moves twice before the engine keeps it).
+    let mut new_poly: Models<N> = Box::write(Box::new_uninit(), [TmN::<N>::zero(); 9]);
     let mut fresh = [0.0f64; 9];
-    for i in 0..9 {
-        let xe = x[i].at_tau_one();
-        let mut q = xe;
+    for (i, q) in new_poly.iter_mut().enumerate() {
+        *q = x[i].at_tau_one();
+        let r = q.r;
         q.r = Iv::point(0.0);
-        let mid = xe.r.mid();
+        let mid = r.mid();
         let c0 = q.coef(0, 0);
         let nc0 = c0 + mid;
         q.set_coef(0, 0, nc0);
         // Exact c0 + r - nc0 ⊆ (c0 - nc0) + r.
-        let rest = (Iv::point(c0) - Iv::point(nc0)) + xe.r;
+        let rest = (Iv::point(c0) - Iv::point(nc0)) + r;
         if !rest.is_finite() || !q.is_finite() {
             return Err(StepFail::Diverged);
         }
-        new_poly[i] = q;
         fresh[i] = rest.mag().next_up();
     }
     // Error zonotope: M(ξ) Z (affine part kept, rest boxed) plus the fresh box.
@@ -1027,7 +1027,7 @@ impl<const N: usize> reach::Integrator for TmEngine<'_, '_, N> {
             flow: out.flow,
             w: out.w,
         });
-        st.poly = out.poly;
+        st.poly = *out.poly;
         self.prange = None;
         st.gens = out.gens;
         affine::reduce(&mut st.gens, cfg.max_generators);
