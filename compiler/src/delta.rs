@@ -89,13 +89,18 @@ use crate::tm::{self, FlowRecord};
 
 type V9 = nalgebra::SVector<f64, 9>;
 
-/// Most generators of the difference's zonotope. Their propagation is
-/// most of a flight's cost of taking the opening over: measured on the
-/// 4×4 build at MODEL.md's guard (`tm_split … all`, callgrind), 32
-/// instead of 64 take `delta_run` from 14.5e9 to 10.6e9 instructions
-/// (the whole 88.2e9 → 84.1e9) for tubes 0.1–0.3% wider (`(1, 1)`, which
-/// takes the largest difference, 1.3%).
-const MAX_GENERATORS: usize = 32;
+/// Most generators of the difference's zonotope. With generators affine
+/// in `ξ` their propagation was most of a flight's cost of taking the
+/// opening over, and 32 of them, not 64, took the 4×4 build at MODEL.md's
+/// guard from 88.2e9 to 84.1e9 instructions (callgrind, `tm_split …
+/// all`) for tubes 0.1–0.3% wider (`(1, 1)`, which takes the largest
+/// difference, 1.3%). Constant generators ([`Delta::gens`], session 23)
+/// cost a twentieth as much: 48 of them cost 0.5% of the build over 32
+/// (`tm_split … 2 2`: 7.135e9 → 7.170e9; `1 1`: 8.703e9 → 8.754e9) and
+/// bring the widest half-widths back to those of the affine 32 or below
+/// (`(1, 1)` 1.327 → 1.316 m, against 1.324 m; nine others 1–2 mm
+/// narrower; `(0, 1)`, `(1, 0)` 1 mm wider).
+const MAX_GENERATORS: usize = 48;
 
 /// `δ(ξ) ∈ d0 + D ξ + Z` for every `ξ` of the piece.
 #[derive(Clone, Debug)]
@@ -107,9 +112,10 @@ pub(crate) struct Delta {
     /// ([`propagate`]). Generators affine in `ξ` as the Taylor-model
     /// engine keeps them (`affine::propagate`) cost nineteen times the
     /// products per generator and ten times the storage, and here bought
-    /// little: on the 4×4 build at MODEL.md's guard the zonotopes at the
-    /// marks 1–3% larger, every widest half-width the same to 1 mm but
-    /// `(1, 1)`'s (1.324 → 1.327 m).
+    /// little: on the 4×4 build at MODEL.md's guard, with 32 of either,
+    /// the zonotopes at the marks came out 1–3% larger, every widest
+    /// half-width the same to 1 mm but `(1, 1)`'s (1.324 → 1.327 m); with
+    /// [`MAX_GENERATORS`] 48 constant ones, narrower than that.
     pub(crate) gens: Vec<[f64; 9]>,
     hull: [f64; 9],
 }
