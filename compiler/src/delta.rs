@@ -209,6 +209,8 @@ impl Delta {
         // `U_CAP` holds the flight's (mirrored: `S J S`).
         let limit: [f64; 9] = core::array::from_fn(|k| U_CAP * prob.guard[k]);
         let shared = p_capped.then_some(&hs.shared);
+        // The piece's mirror `S · S` on a matrix's entries (exact).
+        let ss = signs(s, s);
         let (over, _, own) = opening::delta_step(
             p,
             rf_iv,
@@ -230,14 +232,7 @@ impl Delta {
             // S` exactly and whose radii and magnitudes are the same).
             (None, Some(sh)) => {
                 let (e_d, jc, wm) = sh.first.as_ref()?;
-                let jc = M9::from_fn(|i, k| {
-                    if s[i] * s[k] < 0.0 {
-                        -jc[(i, k)]
-                    } else {
-                        jc[(i, k)]
-                    }
-                });
-                (*e_d, jc, *wm)
+                (*e_d, jc.component_mul(&ss), *wm)
             }
             (None, None) => return None,
         };
@@ -254,7 +249,7 @@ impl Delta {
         // The flight's fundamental matrix: the hover's, mirrored, and
         // |Φ_d − Φ_h| ≤ h (I + E_d) ΔJ (I + E_h).
         let sp = [s[0], s[1], 1.0, s[0], s[1], 1.0, 1.0, 1.0, 1.0];
-        let mh = mirrored_affm(&r.m, s, s);
+        let mh = mirrored_affm(&r.m, &ss);
         let corr = nonneg_up(
             &nonneg_up(&(M9::identity() + e_d), &dj),
             &(M9::identity() + r.e),
@@ -266,7 +261,7 @@ impl Delta {
         };
         // The forcing along p̄, `𝔅(ξ) p̄ ∈ c0 + Σ ξ_v cv ± cr` (each
         // coefficient a 6-term sum: its rounding in `cr`).
-        let bh = mirrored_affm(&hs.b, s, &sp);
+        let bh = mirrored_affm(&hs.b, &signs(s, &sp));
         let pbar: [f64; 9] = core::array::from_fn(|j| if j < 6 { pv[j].mid() } else { 0.0 });
         let pabs = pbar.map(f64::abs);
         let pb = V9::from_column_slice(&pbar);
@@ -661,12 +656,17 @@ fn forcing_of(p: &Params, rd: &FieldRef<Dual<Tm1>>, rec: &FlowRecord) -> Option<
     b.is_finite().then_some(b)
 }
 
-/// `S_l A S_r` for the diagonal sign matrices `S_l`, `S_r` (exact: signs
-/// flipped; the radii stay).
+/// The entries' signs of `S_l A S_r` for the diagonal sign matrices
+/// `S_l = diag(sl)`, `S_r = diag(sr)`: `sl_i sr_j`.
+fn signs(sl: &[f64; 9], sr: &[f64; 9]) -> M9 {
+    M9::from_fn(|i, j| sl[i] * sr[j])
+}
+
+/// `S_l A S_r`, with `sign` its [`signs`] (exact: signs flipped; the radii
+/// stay).
 #[inline]
-fn mirrored_affm(a: &AffM, sl: &[f64; 9], sr: &[f64; 9]) -> AffM {
-    let sign = M9::from_fn(|i, j| sl[i] * sr[j]);
-    let flip = |m: &M9| m.component_mul(&sign);
+fn mirrored_affm(a: &AffM, sign: &M9) -> AffM {
+    let flip = |m: &M9| m.component_mul(sign);
     AffM {
         a0: flip(&a.a0),
         ai: core::array::from_fn(|v| flip(&a.ai[v])),

@@ -734,13 +734,18 @@ impl Growth {
     }
 
     /// The bounds over the step and at its end, from `u0` at its start
-    /// and `|b| ≤ beta` over it (they hold if the first is strictly inside
-    /// a box over which the Jacobian holds).
-    fn bounds(&self, u0: &[f64; 9], beta: &[f64; 9], t0: f64, t1: f64) -> ([f64; 9], [f64; 9]) {
-        let h_hi = (t1 - t0).next_up();
-        let base: [f64; 9] = core::array::from_fn(|i| up(u0[i] + up(h_hi * beta[i])));
+    /// and `|b| ≤ beta` over it, `h_hi ≥ h` and `base = u0 + h_hi beta`
+    /// (they hold if the first is strictly inside a box over which the
+    /// Jacobian holds).
+    fn bounds(
+        &self,
+        base: &[f64; 9],
+        u0: &[f64; 9],
+        beta: &[f64; 9],
+        h_hi: f64,
+    ) -> ([f64; 9], [f64; 9]) {
         let mul = |v: &[f64; 9]| mul_up(&self.ex, v);
-        let over = mul(&base);
+        let over = mul(base);
         let grown = mul(u0);
         let forced = mul(beta);
         let end = core::array::from_fn(|i| up(self.decay * grown[i] + up(h_hi * forced[i])));
@@ -773,20 +778,20 @@ pub(crate) fn delta_step(
         Some(b) => b,
         None => forcing(p, rf, e)?.map(|b| b.mag()),
     };
+    let h_hi = (t1 - t0).next_up();
+    let base: [f64; 9] = core::array::from_fn(|i| up(u0[i] + up(h_hi * beta[i])));
     let inside = |over: &[f64; 9], ubar: &[f64; 9]| (0..9).all(|i| over[i] < ubar[i]);
     if let Some((g, ubar)) = shared {
-        let (over, end) = g.bounds(u0, &beta, t0, t1);
+        let (over, end) = g.bounds(&base, u0, &beta, h_hi);
         if inside(&over, ubar) {
             return Some((over, end, None));
         }
     }
-    let h_hi = (t1 - t0).next_up();
-    let base: [f64; 9] = core::array::from_fn(|i| up(u0[i] + up(h_hi * beta[i])));
     let mut ubar: [f64; 9] = core::array::from_fn(|i| 2.0 * base[i] + 1e-300);
     for _ in 0..12 {
         let s: [Iv; 9] = core::array::from_fn(|i| e[i] + Iv::sym(ubar[i]));
         let j = reach::jacobian_iv(p, rf, &s);
-        let (over, end) = Growth::of(&j, t0, t1)?.bounds(u0, &beta, t0, t1);
+        let (over, end) = Growth::of(&j, t0, t1)?.bounds(&base, u0, &beta, h_hi);
         if inside(&over, &ubar) {
             return Some((over, end, Some(j)));
         }
