@@ -42,8 +42,9 @@
 //!   `(Ū, |P|)`; outside the caps, the same by second-order forward
 //!   differentiation over this flight's boxes);
 //! * `Φ_d − Φ_h = ∫ Φ_d(t1, s)(J_d − J_h)(s) Φ_h(s, t0) ds`, so `Φ_d ∈
-//!   M_h(ξ) ± h (I + E_d) ΔJ (I + E_h)` (`E_d = exp(hA) − I`, `A ≥ |J_d|`
-//!   over the step's box grown by `Ū`, as in `tm`);
+//!   M_h(ξ) ± h (ΔJ + E_d ΔJ / 2 + ΔJ E_h / 2 + E_d ΔJ E_h / 6)`
+//!   ([`flow_shift`]: `E_d = exp(hA) − I`, `A ≥ |J_d|` over the step's
+//!   box grown by `Ū`, as in `tm`, and `exp(uA) − I` is convex in `u`);
 //! * with `p(s) = p̄ + q(s)`, `p̄ = mid(P)`, `|q| ≤ rad(P)`: `b(s) ∈
 //!   𝔅(ξ) p̄ ± ε̄` for every `s`, `ε̄ = (R_𝔅 + ΔB)|p̄| + |D_p G| rad(P)`;
 //! * `Φ_d(t1, s) ∈ I + (t1 − s)(J_c ± W)` ([`first_order`]; `J_c ± ρ`
@@ -247,13 +248,10 @@ impl Delta {
             (dj, db, dp)
         };
         // The flight's fundamental matrix: the hover's, mirrored, and
-        // |Φ_d − Φ_h| ≤ h (I + E_d) ΔJ (I + E_h).
+        // |Φ_d − Φ_h| ≤ h C (`flow_shift`).
         let sp = [s[0], s[1], 1.0, s[0], s[1], 1.0, 1.0, 1.0, 1.0];
         let mh = mirrored_affm(&r.m, &ss);
-        let corr = nonneg_up(
-            &nonneg_up(&(M9::identity() + e_d), &dj),
-            &(M9::identity() + r.e),
-        );
+        let corr = flow_shift(&e_d, &dj, &r.e);
         let m = AffM {
             a0: mh.a0,
             ai: mh.ai,
@@ -701,6 +699,32 @@ fn nonneg_up(a: &M9, b: &M9) -> M9 {
     (a * b).map(|x| up(x * (1.0 + 1e-12)))
 }
 
+/// `C` with `|Φ_d(t1, t0) − Φ_h(t1, t0)| ≤ h C` over a step of length
+/// `h`, from `|J_d − J_h| ≤ ΔJ` along it, `|Φ_d(t1, s) − I| ≤ E_d` and
+/// `|Φ_h(s, t0) − I| ≤ E_h`: `Φ_d − Φ_h = ∫ Φ_d(t1, s)(J_d − J_h)(s)
+/// Φ_h(s, t0) ds`, and each entry of `exp(u A) − I` (`A ≥ 0`) is a
+/// power series in `u` with non-negative coefficients, zero at 0, hence
+/// convex: `≤ (u / h)(exp(h A) − I)` on `[0, h]`. So `|Φ_d(t1, s) − I| ≤
+/// ((t1 − s) / h) E_d`, `|Φ_h(s, t0) − I| ≤ ((s − t0) / h) E_h`, and with
+/// `∫ (t1 − s) / h = ∫ (s − t0) / h = h / 2`, `∫ (t1 − s)(s − t0) / h² =
+/// h / 6`: `C = ΔJ + E_d ΔJ / 2 + ΔJ E_h / 2 + E_d ΔJ E_h / 6`. (Bounding
+/// each factor by `I + E` over the whole step, as before session 24,
+/// doubled the cross terms: on `(0, 1)` at MODEL.md's guard they made
+/// `C` about twice `ΔJ` late in the opening, where `C` times the
+/// zonotope is most of its growth.)
+fn flow_shift(e_d: &M9, dj: &M9, e_h: &M9) -> M9 {
+    let ed_dj = nonneg_up(e_d, dj);
+    let dj_eh = nonneg_up(dj, e_h);
+    let ed_dj_eh = nonneg_up(&ed_dj, e_h);
+    // (Halving and the sixth: exact and rounded up, each sum of four
+    // non-negative terms rounded up.)
+    M9::from_fn(|i, j| {
+        let a = up(dj[(i, j)] + 0.5 * ed_dj[(i, j)]);
+        let b = up(0.5 * dj_eh[(i, j)] + up(ed_dj_eh[(i, j)] / 6.0));
+        up(a + b)
+    })
+}
+
 /// Second-order forward differentiation over intervals: the model's
 /// values with one directional partial (the outer `Dual`), each itself a
 /// value with the partials in the state or in `p` (the inner).
@@ -764,6 +788,64 @@ mod tests {
 
     fn mat(rng: &mut Rng8, scale: f64) -> M9 {
         M9::from_fn(|_, _| rng.random_range(-scale..scale))
+    }
+
+    /// `exp(a)` by its Taylor series (for the small `a` of a step).
+    fn expm(a: &M9) -> M9 {
+        let mut term = M9::identity();
+        let mut sum = M9::identity();
+        for k in 1..40 {
+            term = term * a / k as f64;
+            sum += term;
+        }
+        sum
+    }
+
+    /// `|Φ_d − Φ_h| ≤ h C` ([`flow_shift`]) for the fundamental matrices
+    /// of sampled Jacobians over a step with `|J_h| ≤ A_h`, `|J_d − J_h|
+    /// ≤ ΔJ` (piecewise constant over 30 sub-steps); where `J_h = A_h`
+    /// and `J_d = A_h + ΔJ` throughout, the bound is attained to second
+    /// order in `h` (so halving either cross term, or dropping them,
+    /// would fail here).
+    #[test]
+    fn flow_shift_bounds_sampled_fundamental_matrices() {
+        let mut rng = Rng8::seed_from_u64(24);
+        let id = M9::identity();
+        let (h, n) = (0.015, 30);
+        let ds = h / n as f64;
+        let mut worst = 0.0f64;
+        for case in 0..40 {
+            let a_h = mat(&mut rng, 5.0).abs();
+            let dj = mat(&mut rng, 1.0).abs();
+            let e_h = expm(&(a_h * h)) - id;
+            let e_d = expm(&((a_h + dj) * h)) - id;
+            let c = flow_shift(&e_d, &dj, &e_h);
+            let extremal = case % 2 == 0;
+            let (mut ph, mut pd) = (id, id);
+            for _ in 0..n {
+                let (jh, dl) = if extremal {
+                    (a_h, dj)
+                } else {
+                    let mut pick =
+                        |m: &M9| M9::from_fn(|i, j| m[(i, j)] * rng.random_range(-1.0..=1.0));
+                    (pick(&a_h), pick(&dj))
+                };
+                ph = expm(&(jh * ds)) * ph;
+                pd = expm(&((jh + dl) * ds)) * pd;
+            }
+            for i in 0..9 {
+                for j in 0..9 {
+                    let diff = (pd[(i, j)] - ph[(i, j)]).abs();
+                    let bound = h * c[(i, j)];
+                    assert!(
+                        diff <= bound,
+                        "case {case} ({i}, {j}): {diff:e} > {bound:e}"
+                    );
+                    worst = worst.max(diff / bound);
+                }
+            }
+        }
+        assert!(worst > 0.9, "the bound is not approached: {worst}");
     }
 
     /// A step's map and zonotope of the shapes `Delta::step` sees: `M0`
