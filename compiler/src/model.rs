@@ -252,16 +252,74 @@ impl<S: Scalar> Trig<S> {
     }
 }
 
-/// Commanded inputs of the closed loop: `(gamma, omega)`, and `b3`.
+/// The thrust axis `b3 = R e3` of the attitude `tr`, [`Shared`]: a
+/// factor of the thrust's inner product and of the acceleration.
+///
+/// The controller and the plant are written as functions of one result
+/// each, which the vector field calls in turn: on Taylor models (7 KB
+/// each) returning them as tuples copied every one of them twice (into
+/// the tuple and out of it), 14% of the engine's copies (callgrind,
+/// session 24).
+#[inline]
+pub fn thrust_axis<S: Scalar>(tr: &Trig<S>) -> [Shared<S>; 3] {
+    // Products cost most on Taylor models (the reach engine evaluates this
+    // on them three ways per step): each is written once, and the factors
+    // of several products are `Shared` (scanned once, never copied).
+    let cphi_sth = Shared::new(tr.cphi.mul(&tr.sth));
+    [
+        Shared::new(cphi_sth.mul(&tr.cpsi) + tr.sphi.mul(&tr.spsi)),
+        Shared::new(cphi_sth.mul(&tr.spsi) - tr.sphi.mul(&tr.cpsi)),
+        Shared::new(tr.cphi.mul(&tr.cth)),
+    ]
+}
+
+/// The commanded collective thrust `gamma`, given [`thrust_axis`].
 ///
 /// `d_r = r - r_d`, `d_v = r' - r_d'` (actual minus desired: the
 /// deviation, which the reach engine holds, so that it is not negated
-/// into new models per evaluation), `att` the actual `(phi, theta, psi)`
-/// and `tr` its [`Trig`]. MODEL.md's errors are `e_r = −d_r`, `e_v =
-/// −d_v`; each enters through a scaling, and `e · k = d · (−k)` exactly
-/// (IEEE rounding is symmetric in sign, and so is the outward rounding
-/// of the remainders), so the values are those of the desired-minus-actual
-/// form bit for bit.
+/// into new models per evaluation). MODEL.md's errors are `e_r = −d_r`,
+/// `e_v = −d_v`; each enters through a scaling, and `e · k = d · (−k)`
+/// exactly (IEEE rounding is symmetric in sign, and so is the outward
+/// rounding of the remainders), so the values are those of the
+/// desired-minus-actual form bit for bit.
+#[inline]
+pub fn thrust<S: Scalar>(
+    p: &Params,
+    rf: &FieldRef<S>,
+    d_r: &[S; 3],
+    d_v: &[S; 3],
+    b3: &[Shared<S>; 3],
+) -> S {
+    // MODEL.md's `kp_z <b3, e_r> + kd_z <b3, e_v>` as one inner product
+    // (it is linear in its second argument).
+    let e_z: [S; 3] = core::array::from_fn(|i| d_r[i].scale(-p.kp_z) + d_v[i].scale(-p.kd_z));
+    let dot = b3[0].mul_by(&e_z[0]) + b3[1].mul_by(&e_z[1]) + b3[2].mul_by(&e_z[2]);
+    rf.gamma_ff + dot.scale(p.mass)
+}
+
+/// The commanded body rates `omega` (deviations as for [`thrust`]; `att`
+/// the actual `(phi, theta, psi)`).
+#[inline]
+pub fn rates_command<S: Scalar>(
+    p: &Params,
+    rf: &FieldRef<S>,
+    d_r: &[S; 3],
+    d_v: &[S; 3],
+    att: &[S; 3],
+) -> [S; 3] {
+    let g = S::cst(G);
+    let phi_c = rf.phi_d - (d_r[1].scale(-p.kp_xy) + d_v[1].scale(-p.kd_xy)) / &g;
+    let theta_c = rf.theta_d + (d_r[0].scale(-p.kp_xy) + d_v[0].scale(-p.kd_xy)) / &g;
+    [
+        rf.omega_ff[0] + (phi_c - &att[0]).scale(p.k_att),
+        rf.omega_ff[1] + (theta_c - &att[1]).scale(p.k_att),
+        rf.omega_ff[2] + (-att[2]).scale(p.k_att),
+    ]
+}
+
+/// Commanded inputs of the closed loop: `(gamma, omega)`, and `b3`
+/// ([`thrust_axis`], [`thrust`], [`rates_command`]); `tr` is `att`'s
+/// [`Trig`].
 pub fn controller<S: Scalar>(
     p: &Params,
     rf: &FieldRef<S>,
@@ -270,32 +328,40 @@ pub fn controller<S: Scalar>(
     att: &[S; 3],
     tr: &Trig<S>,
 ) -> (S, [S; 3], [Shared<S>; 3]) {
-    // Products cost most on Taylor models (the reach engine evaluates this
-    // on them three ways per step): each is written once, and the factors
-    // of several products are `Shared` (scanned once, never copied).
-    let cphi_sth = Shared::new(tr.cphi.mul(&tr.sth));
-    let b3 = [
-        Shared::new(cphi_sth.mul(&tr.cpsi) + tr.sphi.mul(&tr.spsi)),
-        Shared::new(cphi_sth.mul(&tr.spsi) - tr.sphi.mul(&tr.cpsi)),
-        Shared::new(tr.cphi.mul(&tr.cth)),
-    ];
-    // MODEL.md's `kp_z <b3, e_r> + kd_z <b3, e_v>` as one inner product
-    // (it is linear in its second argument).
-    let e_z: [S; 3] = core::array::from_fn(|i| d_r[i].scale(-p.kp_z) + d_v[i].scale(-p.kd_z));
-    let dot = b3[0].mul_by(&e_z[0]) + b3[1].mul_by(&e_z[1]) + b3[2].mul_by(&e_z[2]);
-    let gamma = rf.gamma_ff + dot.scale(p.mass);
-    let g = S::cst(G);
-    let phi_c = rf.phi_d - (d_r[1].scale(-p.kp_xy) + d_v[1].scale(-p.kd_xy)) / &g;
-    let theta_c = rf.theta_d + (d_r[0].scale(-p.kp_xy) + d_v[0].scale(-p.kd_xy)) / &g;
-    let omega = [
-        rf.omega_ff[0] + (phi_c - &att[0]).scale(p.k_att),
-        rf.omega_ff[1] + (theta_c - &att[1]).scale(p.k_att),
-        rf.omega_ff[2] + (-att[2]).scale(p.k_att),
-    ];
-    (gamma, omega, b3)
+    let b3 = thrust_axis(tr);
+    let gamma = thrust(p, rf, d_r, d_v, &b3);
+    (gamma, rates_command(p, rf, d_r, d_v, att), b3)
 }
 
-/// Open-loop dynamics given the inputs: `(r'', [phi', theta', psi'])`.
+/// The open loop's acceleration `r''` under the thrust `gamma` along `b3`.
+#[inline]
+pub fn acceleration<S: Scalar>(p: &Params, gamma: &S, b3: &[Shared<S>; 3]) -> [S; 3] {
+    let g_over_m = Shared::new(*gamma / S::cst(p.mass));
+    [
+        g_over_m.mul(&b3[0]),
+        g_over_m.mul(&b3[1]),
+        g_over_m.mul(&b3[2]) - S::cst(G),
+    ]
+}
+
+/// The open loop's attitude rates `[phi', theta', psi']` under the body
+/// rates `omega`.
+#[inline]
+pub fn attitude_rates<S: Scalar>(tr: &Trig<S>, omega: &[S; 3]) -> [S; 3] {
+    // `W omega` with its common factor: rows 1 and 3 of `W` are `tan theta`
+    // and `1 / cos theta` times `[0, sin phi, cos phi]`, so one quotient
+    // serves both (and no `tan theta` is formed).
+    let (omega1, omega2) = (Shared::new(omega[1]), Shared::new(omega[2]));
+    let w = (tr.sphi.mul(&omega1) + tr.cphi.mul(&omega2)) / tr.cth.v();
+    [
+        omega[0] + tr.sth.mul_by(&w),
+        tr.cphi.mul(&omega1) - tr.sphi.mul(&omega2),
+        w,
+    ]
+}
+
+/// Open-loop dynamics given the inputs: `(r'', [phi', theta', psi'])`
+/// ([`acceleration`], [`attitude_rates`]).
 pub fn plant<S: Scalar>(
     p: &Params,
     tr: &Trig<S>,
@@ -303,24 +369,7 @@ pub fn plant<S: Scalar>(
     omega: [S; 3],
     b3: &[Shared<S>; 3],
 ) -> ([S; 3], [S; 3]) {
-    let g_over_m = Shared::new(*gamma / S::cst(p.mass));
-    let acc = [
-        g_over_m.mul(&b3[0]),
-        g_over_m.mul(&b3[1]),
-        g_over_m.mul(&b3[2]) - S::cst(G),
-    ];
-    // `W omega` with its common factor: rows 1 and 3 of `W` are `tan theta`
-    // and `1 / cos theta` times `[0, sin phi, cos phi]`, so one quotient
-    // serves both (and no `tan theta` is formed).
-    let [omega0, omega1, omega2] = omega;
-    let (omega1, omega2) = (Shared::new(omega1), Shared::new(omega2));
-    let w = (tr.sphi.mul(&omega1) + tr.cphi.mul(&omega2)) / tr.cth.v();
-    let rates = [
-        omega0 + tr.sth.mul_by(&w),
-        tr.cphi.mul(&omega1) - tr.sphi.mul(&omega2),
-        w,
-    ];
-    (acc, rates)
+    (acceleration(p, gamma, b3), attitude_rates(tr, &omega))
 }
 
 /// The closed-loop vector field at absolute state `x` with reference `rf`.
@@ -344,21 +393,20 @@ pub fn deviation_field<S: Scalar>(p: &Params, rf: &FieldRef<S>, e: &[S; 9]) -> [
     let tr = Trig::of(&att);
     let (d_r, rest) = e.split_first_chunk::<3>().expect("9 = 3 + 6");
     let d_v = rest.first_chunk::<3>().expect("6 ≥ 3");
-    let (gamma, omega, b3) = controller(p, rf, d_r, d_v, &att, &tr);
-    let (acc, rates) = plant(p, &tr, &gamma, omega, &b3);
+    // (`controller` and `plant` piece by piece: see [`thrust_axis`].)
+    let b3 = thrust_axis(&tr);
+    let gamma = thrust(p, rf, d_r, d_v, &b3);
+    let omega = rates_command(p, rf, d_r, d_v, &att);
+    let mut acc = acceleration(p, &gamma, &b3);
+    let mut rates = attitude_rates(&tr, &omega);
+    for (a, r) in acc.iter_mut().zip(&rf.acc) {
+        *a -= r;
+    }
+    rates[0] -= &rf.dphi_d;
+    rates[1] -= &rf.dtheta_d;
     let [a0, a1, a2] = acc;
     let [r0, r1, r2] = rates;
-    [
-        e[3],
-        e[4],
-        e[5],
-        a0 - &rf.acc[0],
-        a1 - &rf.acc[1],
-        a2 - &rf.acc[2],
-        r0 - &rf.dphi_d,
-        r1 - &rf.dtheta_d,
-        r2,
-    ]
+    [e[3], e[4], e[5], a0, a1, a2, r0, r1, r2]
 }
 
 /// The reference state `x_ref(t)`, in any scalar (f64 for simulation,
