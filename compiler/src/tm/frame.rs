@@ -219,7 +219,7 @@ impl Frame {
             t.add_iv(Iv::sym(self.res[k]))
         });
         poly.iter().all(|t| t.is_finite()).then(|| TmState {
-            poly,
+            poly: Box::new(poly),
             gens: Vec::new(),
             hull: [0.0; 9],
             last: None,
@@ -251,7 +251,7 @@ mod tests {
             })
             .collect();
         let mut st = TmState {
-            poly,
+            poly: Box::new(poly),
             gens,
             hull: [0.0; 9],
             last: None,

@@ -323,10 +323,12 @@ pub fn tm_step_guided<const N: usize>(
     // Soundness rests on the validation alone.
     // (On the polynomial parts alone: these remainders are discarded.)
     let prev = prev.filter(|(q, _)| q.iter().zip(p0).all(|(a, b)| a.d == b.d));
-    let mut x: [TmN<N>; 9] = match prev {
-        Some((q, r)) => core::array::from_fn(|i| q[i].continued_by(&p0[i], r)),
-        None => *p0,
-    };
+    let mut x: [TmN<N>; 9] = *p0;
+    if let Some((q, r)) = prev {
+        for (xi, qi) in x.iter_mut().zip(q) {
+            xi.continue_from(qi, r);
+        }
+    }
     if prev.is_some() && order_of(p0) > 2 {
         type G2 = poly::Guess<{ poly::NC2 }>;
         let rf_l = rf.map_ref(|t| G2::low_of(t, 2));
@@ -715,7 +717,9 @@ pub fn tube(prob: &FlightProblem, cfg: &TmConfig) -> Tube {
 /// resumed (`split`).
 #[derive(Clone, Debug)]
 pub struct TmState<const N: usize = { poly::NC }> {
-    poly: [TmN<N>; 9],
+    /// (Boxed: a step's new models replace them by a move of the box,
+    /// not a copy of 63 KB.)
+    poly: Models<N>,
     gens: Vec<AGen>,
     /// Box hull of the error zonotope, kept in step with `gens`.
     hull: [f64; 9],
@@ -755,7 +759,7 @@ impl TmState {
     /// The set `init`, exactly (its models carry the rounding gaps).
     pub fn from_box(init: &InitBox) -> TmState {
         TmState {
-            poly: core::array::from_fn(|i| init.model(i)),
+            poly: Box::new(core::array::from_fn(|i| init.model(i))),
             gens: Vec::new(),
             hull: [0.0; 9],
             last: None,
@@ -765,7 +769,7 @@ impl TmState {
     /// (what a set that cannot be bounded must do: fail closed).
     pub fn unbounded() -> TmState {
         TmState {
-            poly: core::array::from_fn(|_| Tm::entire()),
+            poly: Box::new(core::array::from_fn(|_| Tm::entire())),
             gens: Vec::new(),
             hull: [0.0; 9],
             last: None,
@@ -872,7 +876,7 @@ impl TmState {
         let mut all = Vec::with_capacity(self.gens.len() + 9 + gens.len());
         all.extend_from_slice(&self.gens);
         let mut st = TmState {
-            poly: self.poly,
+            poly: self.poly.clone(),
             gens: all,
             hull: self.hull,
             last: self.last.clone(),
@@ -931,7 +935,9 @@ impl<const N: usize> TmState<N> {
     /// if `M` holds the set's order, as [`run_span`] picks it).
     fn stored<const M: usize>(&self) -> TmState<M> {
         TmState {
-            poly: core::array::from_fn(|i| self.poly[i].narrow::<M>(poly::DEG)),
+            poly: Box::new(core::array::from_fn(|i| {
+                self.poly[i].narrow::<M>(poly::DEG)
+            })),
             gens: self.gens.clone(),
             hull: self.hull,
             last: self.last.clone(),
@@ -1027,7 +1033,7 @@ impl<const N: usize> reach::Integrator for TmEngine<'_, '_, N> {
             flow: out.flow,
             w: out.w,
         });
-        st.poly = *out.poly;
+        st.poly = out.poly;
         self.prange = None;
         st.gens = out.gens;
         affine::reduce(&mut st.gens, cfg.max_generators);

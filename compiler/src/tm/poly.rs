@@ -694,18 +694,25 @@ impl<const N: usize, const T: usize> TmN<N, T> {
     /// `start`'s: a first guess of the next step's flow (not rigorous: no
     /// remainder).
     pub fn continued_by(&self, start: &Self, r: f64) -> Self {
+        let mut out = *start;
+        out.continue_from(self, r);
+        out
+    }
+
+    /// [`Self::continued_by`] in place: `self` is the start, `prev` the
+    /// polynomial continued (the engine's guess written where it stays:
+    /// the by-value form copied the nine models of every step's guess).
+    pub fn continue_from(&mut self, prev: &Self, r: f64) {
         const _: () = assert!(KT == 3);
         const { assert!(T == KT + 1, "a model in τ") };
-        let mut out = *start;
-        out.r = Iv::point(0.0);
+        self.r = Iv::point(0.0);
         let (r2, r3) = (r * r, r * r * r);
-        for m in 0..nm(self.d.min(start.d)) {
-            let c: [f64; 4] = core::array::from_fn(|k| self.c[at::<T>(m, k)]);
-            out.c[at::<T>(m, 1)] = (c[1] + 2.0 * c[2] + 3.0 * c[3]) * r;
-            out.c[at::<T>(m, 2)] = (c[2] + 3.0 * c[3]) * r2;
-            out.c[at::<T>(m, 3)] = c[3] * r3;
+        for m in 0..nm(prev.d.min(self.d)) {
+            let c: [f64; 4] = core::array::from_fn(|k| prev.c[at::<T>(m, k)]);
+            self.c[at::<T>(m, 1)] = (c[1] + 2.0 * c[2] + 3.0 * c[3]) * r;
+            self.c[at::<T>(m, 2)] = (c[2] + 3.0 * c[3]) * r2;
+            self.c[at::<T>(m, 3)] = c[3] * r3;
         }
-        out
     }
 
     /// `∫_0^τ self(ξ, σ) dσ` over `τ ∈ [0, 1]`.
@@ -802,14 +809,6 @@ impl<const N: usize, const T: usize> TmN<N, T> {
         }
     }
 
-    /// Polynomial part without its constant coefficient, remainder kept.
-    fn split_const(&self) -> (f64, Self) {
-        let mut d = *self;
-        let c0 = d.c[0];
-        d.c[0] = 0.0;
-        (c0, d)
-    }
-
     /// Composition with a function `f` given its Taylor coefficients:
     /// `coef(k, X) ∋ f^{(k)}(x)/k!` for every `x ∈ X`. With `n` the model's
     /// order, `f(x₀ + δ) = Σ_{k≤n} f^{(k)}(x₀)/k! δ^k + f^{(n+1)}(ζ)/(n+1)! δ^{n+1}`
@@ -824,21 +823,29 @@ impl<const N: usize, const T: usize> TmN<N, T> {
     /// needs of `self`, shared by the compositions of one argument
     /// (`sin_cos`).
     fn powers(&self) -> ([Self; DEG], Iv, Iv) {
-        let (_, d) = self.split_const();
+        // Built where it is returned (a model is 7 KB: `δ` copied into
+        // every power first and the tuple assembled after cost six
+        // copies per call).
+        let mut out = ([*self; DEG], Iv::point(0.0), self.lagrange_range());
+        let pw = &mut out.0;
+        // `δ = self − x₀` (those above the order are not used).
+        for q in pw.iter_mut() {
+            q.c[0] = 0.0;
+        }
         // `δ` scanned once, for its range and every product (`pw[k - 1] *
         // δ`, bit for bit: the scan's range is `poly_range`).
-        let sd = d.scan(true);
-        let dr = sd.3 + d.r;
-        let mut pw = [d; DEG];
+        let sd = pw[0].scan(true);
+        out.1 = sd.3 + pw[0].r;
         for k in 1..self.compose_order() {
-            let a = &pw[k - 1];
-            pw[k] = if a.d != d.d {
-                *a * &d
+            let (done, rest) = pw.split_at_mut(k);
+            let (a, d) = (&done[k - 1], &done[0]);
+            rest[0] = if a.d != d.d {
+                *a * d
             } else {
-                a.mul_scanned(&a.scan(!zero_r(d.r)), &d, &sd)
+                a.mul_scanned(&a.scan(!zero_r(d.r)), d, &sd)
             };
         }
-        (pw, dr, self.lagrange_range())
+        out
     }
 
     /// [`Self::compose`] given `self`'s [`Self::powers`].
@@ -856,7 +863,7 @@ impl<const N: usize, const T: usize> TmN<N, T> {
         let mut rad_terms = Iv::sym(f0.rad()) + Iv::sym(f1.rad()) * dr;
         for k in 2..=n {
             let fk = coef(k, x0);
-            out = out + pw[k - 1].scale_exact_err(fk.mid());
+            out += &pw[k - 1].scale_exact_err(fk.mid());
             rad_terms = rad_terms + Iv::sym(fk.rad()) * ipow(dr, k);
         }
         // f0 + ... : c[0] of the sum is 0 (δ has no constant term, and
