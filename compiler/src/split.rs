@@ -121,6 +121,9 @@ pub struct SplitStats {
     pub opening: Option<(f64, f64)>,
     /// The latest time at which a set went on at order 2 (`Lower`).
     pub lowered_at: Option<f64>,
+    /// Where the reframing's whole failed further on, the merge time from
+    /// which it was cut from its own set there (`run_to_end_kept`).
+    pub resumed_at: Option<f64>,
 }
 
 /// Tuning of the subdivision; soundness does not depend on it.
@@ -695,7 +698,10 @@ fn tube_of_part(
         if frame.is_some() {
             stats.reframed_at = Some(t);
         }
-        let tail = run_to_end(prob, tm_cfg, cfg, start.clone(), span, &mut stats);
+        let mut kept = None;
+        let next_k = targets.get(ti + 1).copied().flatten();
+        let keep = next_k.filter(|_| frame.is_some()).map(|nk| (nk, &mut kept));
+        let tail = run_to_end_kept(prob, tm_cfg, cfg, start.clone(), span, &mut stats, keep);
         let at_once = tail.t_end <= reach::grid_time(big_t, step, k + 1);
         if trace {
             eprintln!(
@@ -724,14 +730,18 @@ fn tube_of_part(
         if let Some(f) = &frame {
             // The framed whole replaces the pieces, to be cut where it
             // fails. (Its pieces are closed under the mirrors together.)
+            // From its set at the next merge time if the run got there
+            // (the same set a run of the piece would give, as sound: every
+            // solution from the framed whole is in it).
             let (steps, max_hw0) = union_of(&live);
-            live = vec![Piece {
+            let prefix = steps.len();
+            let mut pc = Piece {
                 st: start,
                 b: eta,
                 frame: Some(f.clone()),
                 k0: k,
                 t0: t,
-                prefix: steps.len(),
+                prefix,
                 max_hw0,
                 path: Vec::new(),
                 k,
@@ -739,7 +749,16 @@ fn tube_of_part(
                 steps,
                 max_hw: max_hw0,
                 first_half: false,
-            }];
+            };
+            if let Some(c) = kept {
+                stats.resumed_at = Some(c.t);
+                pc.st = c.st;
+                pc.k = c.k;
+                pc.t = c.t;
+                pc.steps.extend(c.steps);
+                pc.max_hw = pc.max_hw.max(c.max_hw);
+            }
+            live = vec![pc];
             continue;
         }
         // Where the whole set cannot be merged yet, merge subtrees instead,
@@ -837,6 +856,35 @@ fn run_to_end(
     span: Span,
     stats: &mut SplitStats,
 ) -> Tube {
+    run_to_end_kept(prob, tm_cfg, cfg, st, span, stats, None)
+}
+
+/// The set of a run at a grid point on its way ([`run_to_end_kept`]): it
+/// holds every solution from the run's start set there, and `steps` (with
+/// their widest x/y half-width `max_hw`) hold them from the start to it.
+struct Checkpoint {
+    k: u64,
+    t: f64,
+    st: TmState,
+    steps: Vec<TubeStep>,
+    max_hw: f64,
+}
+
+/// [`run_to_end`], keeping the set at the grid point `keep.0` (if the run
+/// passes it) in `keep.1`: the reframing's whole, where it fails later, is
+/// cut at the next merge time from there instead of run there again from
+/// the reframing as a piece (measured at MODEL.md's guard, session 24:
+/// `(0, 1)`, `(1, 0)` and `(1, 1)` fail at 1.9–2.0 s and merge at 1.26 s).
+#[allow(clippy::too_many_arguments)]
+fn run_to_end_kept(
+    prob: &FlightProblem,
+    tm_cfg: &TmConfig,
+    cfg: &SplitConfig,
+    st: TmState,
+    span: Span,
+    stats: &mut SplitStats,
+    mut keep: Option<(u64, &mut Option<Checkpoint>)>,
+) -> Tube {
     let big_t = prob.leg.duration;
     let step = tm_cfg.step;
     let t_limit = big_t + prob.settle_max;
@@ -869,6 +917,7 @@ fn run_to_end(
     let late = cfg.late;
     let late_k = late.and_then(|l| schedule(l.from, t_limit).first().copied());
     pauses.extend(late_k);
+    pauses.extend(keep.as_ref().map(|(k, _)| *k).filter(|&k| k > span.start_k));
     pauses.sort_unstable();
     pauses.dedup();
     let mut tm_cfg = *tm_cfg;
@@ -921,6 +970,15 @@ fn run_to_end(
             start_t: t,
             ..span
         };
+        if let Some((kk, slot)) = keep.as_mut().filter(|(kk, _)| *kk == k) {
+            **slot = Some(Checkpoint {
+                k: *kk,
+                t,
+                st: st.clone(),
+                steps: steps.clone(),
+                max_hw,
+            });
+        }
         if Some(k) == late_k {
             go_late(tm_cfg, &mut span);
         }

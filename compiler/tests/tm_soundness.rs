@@ -424,6 +424,12 @@ fn opened_tubes_contain_sampled_flights() {
         assert_eq!(st.reframed_at == Some(t), whole, "{st:?}");
         assert!(t >= 0.2 && delta > 0.0, "{st:?}");
         assert_eq!(st.images, images, "{st:?}");
+        // (1, 1)'s framed whole fails after the first merge time and is
+        // cut from its own set there (`SplitStats::resumed_at`): the
+        // samples check that part of the tube too.
+        if d == [1, 1] {
+            assert!(st.resumed_at.is_some_and(|t| t > 1.0), "{st:?}");
+        }
         let (bad, n, _) = check_tube(&prob, &tube, &prob.guard.clone(), spec.grid.altitude, seed);
         eprintln!("opened {d:?}: {bad}/{n} samples outside or not in Grd at t*");
         assert!(n >= 1000);
