@@ -82,14 +82,12 @@ impl AffM {
         };
         for i in 0..9 {
             for k in 0..9 {
-                let mut t = j[i][k];
+                let t = &j[i][k];
                 out.a0[(i, k)] = t.coef(0, 0);
-                t.set_coef(0, 0, 0.0);
                 for v in 0..9 {
                     out.ai[v][(i, k)] = t.coef(1 + v, 0);
-                    t.set_coef(1 + v, 0, 0.0);
                 }
-                let rest = t.range();
+                let rest = t.range_above_linear();
                 if !rest.is_finite() {
                     return None;
                 }

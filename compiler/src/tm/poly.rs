@@ -481,6 +481,24 @@ impl<const N: usize, const T: usize> TmN<N, T> {
         self.scan_rows(nm(d as u8)..nm(self.d), true).3
     }
 
+    /// The range of the model without its constant and linear
+    /// coefficients at `τ⁰` (what `AffM::from_tms` bounds as the rest):
+    /// the same bits as those coefficients zeroed and [`Self::range`]
+    /// taken (a zero row adds nothing to a scan), without copying the
+    /// model for a model without `τ` (81 per Jacobian).
+    pub fn range_above_linear(&self) -> Iv {
+        if T == 1 {
+            let n = nm(self.d);
+            self.scan_rows(nm(1).min(n)..n, true).3 + self.r
+        } else {
+            let mut t = *self;
+            for m in 0..nm(1) {
+                t.set_coef(m, 0, 0.0);
+            }
+            t.range()
+        }
+    }
+
     /// The exact constant `x`.
     pub fn constant(x: f64) -> Self {
         let mut t = Self::zero();
@@ -815,19 +833,18 @@ impl<const N: usize, const T: usize> TmN<N, T> {
     /// (Taylor's theorem with the Lagrange remainder, pointwise, `ζ` in
     /// [`Self::lagrange_range`]).
     fn compose(&self, coef: impl Fn(usize, Iv) -> Iv) -> Self {
-        self.compose_on(&self.powers(), coef)
+        let mut pw = [*self; DEG];
+        let (dr, lr) = self.powers_in(&mut pw);
+        self.compose_on(&pw, dr, lr, coef)
     }
 
-    /// `δ = self − x₀` and its powers `δ^k` (`pw[k − 1]`, `k ≤ d`), with
-    /// `range(δ)` and [`Self::lagrange_range`]: what [`Self::compose_on`]
-    /// needs of `self`, shared by the compositions of one argument
-    /// (`sin_cos`).
-    fn powers(&self) -> ([Self; DEG], Iv, Iv) {
-        // Built where it is returned (a model is 7 KB: `δ` copied into
-        // every power first and the tuple assembled after cost six
-        // copies per call).
-        let mut out = ([*self; DEG], Iv::point(0.0), self.lagrange_range());
-        let pw = &mut out.0;
+    /// `δ = self − x₀` and its powers `δ^k` (`pw[k − 1]`, `k ≤ d`) in
+    /// `pw`, which holds copies of `self` (a model is 7 KB: built in the
+    /// caller's storage, since returning them copied all three, and so
+    /// did copying `δ` into each first), and `(range(δ),
+    /// Self::lagrange_range)`: what [`Self::compose_on`] needs of `self`,
+    /// shared by the compositions of one argument (`sin_cos`).
+    fn powers_in(&self, pw: &mut [Self; DEG]) -> (Iv, Iv) {
         // `δ = self − x₀` (those above the order are not used).
         for q in pw.iter_mut() {
             q.c[0] = 0.0;
@@ -835,7 +852,7 @@ impl<const N: usize, const T: usize> TmN<N, T> {
         // `δ` scanned once, for its range and every product (`pw[k - 1] *
         // δ`, bit for bit: the scan's range is `poly_range`).
         let sd = pw[0].scan(true);
-        out.1 = sd.3 + pw[0].r;
+        let dr = sd.3 + pw[0].r;
         for k in 1..self.compose_order() {
             let (done, rest) = pw.split_at_mut(k);
             let (a, d) = (&done[k - 1], &done[0]);
@@ -845,17 +862,12 @@ impl<const N: usize, const T: usize> TmN<N, T> {
                 a.mul_scanned(&a.scan(!zero_r(d.r)), d, &sd)
             };
         }
-        out
+        (dr, self.lagrange_range())
     }
 
     /// [`Self::compose`] given `self`'s [`Self::powers`].
-    fn compose_on(
-        &self,
-        (pw, dr, lr): &([Self; DEG], Iv, Iv),
-        coef: impl Fn(usize, Iv) -> Iv,
-    ) -> Self {
+    fn compose_on(&self, pw: &[Self; DEG], dr: Iv, lr: Iv, coef: impl Fn(usize, Iv) -> Iv) -> Self {
         let n = self.compose_order();
-        let dr = *dr;
         let x0 = Iv::point(self.c[0]);
         let f1 = coef(1, x0);
         let mut out = pw[0].scale_exact_err(f1.mid());
@@ -869,7 +881,7 @@ impl<const N: usize, const T: usize> TmN<N, T> {
         // f0 + ... : c[0] of the sum is 0 (δ has no constant term, and
         // neither have its powers), so setting it is exact.
         out.c[0] = f0.mid();
-        let rem = coef(n + 1, *lr);
+        let rem = coef(n + 1, lr);
         out.r = out.r + rad_terms + rem * ipow(dr, n + 1);
         out
     }
@@ -1253,10 +1265,11 @@ impl<const N: usize, const T: usize> Scalar for TmN<N, T> {
         self.compose(cos_coef)
     }
     fn sin_cos(&self) -> (Self, Self) {
-        let pw = self.powers();
+        let mut pw = [*self; DEG];
+        let (dr, lr) = self.powers_in(&mut pw);
         (
-            self.compose_on(&pw, sin_coef),
-            self.compose_on(&pw, cos_coef),
+            self.compose_on(&pw, dr, lr, sin_coef),
+            self.compose_on(&pw, dr, lr, cos_coef),
         )
     }
     fn sqrt(self) -> Self {
