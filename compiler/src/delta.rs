@@ -42,7 +42,7 @@
 //!   `(Ū, |P|)`; outside the caps, the same by second-order forward
 //!   differentiation over this flight's boxes);
 //! * `Φ_d − Φ_h = ∫ Φ_d(t1, s)(J_d − J_h)(s) Φ_h(s, t0) ds`, so `Φ_d ∈
-//!   M_h(ξ) ± h (ΔJ + E_d ΔJ / 2 + ΔJ E_h / 2 + E_d ΔJ E_h / 6)`
+//!   M_h(ξ) ± h (I + E_d / 2) ΔJ (I + E_h / 2)`
 //!   ([`flow_shift`]: `E_d = exp(hA) − I`, `A ≥ |J_d|` over the step's
 //!   box grown by `Ū`, as in `tm`, and `exp(uA) − I` is convex in `u`);
 //! * with `p(s) = p̄ + q(s)`, `p̄ = mid(P)`, `|q| ≤ rad(P)`: `b(s) ∈
@@ -707,22 +707,17 @@ fn nonneg_up(a: &M9, b: &M9) -> M9 {
 /// convex: `≤ (u / h)(exp(h A) − I)` on `[0, h]`. So `|Φ_d(t1, s) − I| ≤
 /// ((t1 − s) / h) E_d`, `|Φ_h(s, t0) − I| ≤ ((s − t0) / h) E_h`, and with
 /// `∫ (t1 − s) / h = ∫ (s − t0) / h = h / 2`, `∫ (t1 − s)(s − t0) / h² =
-/// h / 6`: `C = ΔJ + E_d ΔJ / 2 + ΔJ E_h / 2 + E_d ΔJ E_h / 6`. (Bounding
-/// each factor by `I + E` over the whole step, as before session 24,
-/// doubled the cross terms: on `(0, 1)` at MODEL.md's guard they made
-/// `C` about twice `ΔJ` late in the opening, where `C` times the
+/// h / 6`: `|Φ_d − Φ_h| ≤ h (ΔJ + E_d ΔJ / 2 + ΔJ E_h / 2 + E_d ΔJ E_h /
+/// 6)`, which `C = (I + E_d / 2) ΔJ (I + E_h / 2)` holds (its last term is
+/// a quarter: two products, not three, and the same to second order).
+/// (Bounding each factor by `I + E` over the whole step, as before
+/// session 24, doubled the cross terms: on `(0, 1)` at MODEL.md's guard
+/// they made `C` about twice `ΔJ` late in the opening, where `C` times the
 /// zonotope is most of its growth.)
 fn flow_shift(e_d: &M9, dj: &M9, e_h: &M9) -> M9 {
-    let ed_dj = nonneg_up(e_d, dj);
-    let dj_eh = nonneg_up(dj, e_h);
-    let ed_dj_eh = nonneg_up(&ed_dj, e_h);
-    // (Halving and the sixth: exact and rounded up, each sum of four
-    // non-negative terms rounded up.)
-    M9::from_fn(|i, j| {
-        let a = up(dj[(i, j)] + 0.5 * ed_dj[(i, j)]);
-        let b = up(0.5 * dj_eh[(i, j)] + up(ed_dj_eh[(i, j)] / 6.0));
-        up(a + b)
-    })
+    // (Halving is exact; each `1 + e / 2` on the diagonal rounded up.)
+    let half = |e: &M9| M9::identity().zip_map(e, |i, x| up(i + 0.5 * x));
+    nonneg_up(&nonneg_up(&half(e_d), dj), &half(e_h))
 }
 
 /// Second-order forward differentiation over intervals: the model's
