@@ -122,7 +122,7 @@ pub struct SplitStats {
     /// The latest time at which a set went on at order 2 (`Lower`).
     pub lowered_at: Option<f64>,
     /// Where the reframing's whole failed further on, the merge time from
-    /// which it was cut from its own set there (`run_to_end_kept`).
+    /// which it was cut from its own set there (`run_to_end`).
     pub resumed_at: Option<f64>,
 }
 
@@ -588,7 +588,7 @@ fn tube_of_part(
             let (out, st) = match target {
                 Some(_) => tm::run_span(prob, tm_cfg, pc.st.clone(), &span),
                 None => {
-                    let t = run_to_end(prob, tm_cfg, cfg, pc.st.clone(), span, &mut stats);
+                    let t = run_to_end(prob, tm_cfg, cfg, pc.st.clone(), span, &mut stats, None);
                     (Driven::Done(t), TmState::unbounded())
                 }
             };
@@ -701,7 +701,7 @@ fn tube_of_part(
         let mut kept = None;
         let next_k = targets.get(ti + 1).copied().flatten();
         let keep = next_k.filter(|_| frame.is_some()).map(|nk| (nk, &mut kept));
-        let tail = run_to_end_kept(prob, tm_cfg, cfg, start.clone(), span, &mut stats, keep);
+        let tail = run_to_end(prob, tm_cfg, cfg, start.clone(), span, &mut stats, keep);
         let at_once = tail.t_end <= reach::grid_time(big_t, step, k + 1);
         if trace {
             eprintln!(
@@ -818,7 +818,7 @@ fn tube_of_part(
                     stride: 1,
                 };
                 let st = start_state(&pc.frame, &pc.b);
-                let again = run_to_end(prob, tm_cfg, cfg, st, span, &mut stats);
+                let again = run_to_end(prob, tm_cfg, cfg, st, span, &mut stats, None);
                 if again.status != Status::Verified {
                     return (Tube::failed(again.status, again.t_end, again.steps), stats);
                 }
@@ -843,23 +843,7 @@ fn tube_of_part(
     )
 }
 
-/// Runs the set `st` over `span`, which has no pause point, to the
-/// flight's end; at each time of `cfg.handoff` on the way, tries to finish
-/// the flight with the first-order engine from the set's box instead
-/// (sound either way: that box holds every state of the set, and each
-/// engine's tube holds every flight from its start set).
-fn run_to_end(
-    prob: &FlightProblem,
-    tm_cfg: &TmConfig,
-    cfg: &SplitConfig,
-    st: TmState,
-    span: Span,
-    stats: &mut SplitStats,
-) -> Tube {
-    run_to_end_kept(prob, tm_cfg, cfg, st, span, stats, None)
-}
-
-/// The set of a run at a grid point on its way ([`run_to_end_kept`]): it
+/// The set of a run at a grid point on its way ([`run_to_end`]): it
 /// holds every solution from the run's start set there, and `steps` (with
 /// their widest x/y half-width `max_hw`) hold them from the start to it.
 struct Checkpoint {
@@ -870,13 +854,18 @@ struct Checkpoint {
     max_hw: f64,
 }
 
-/// [`run_to_end`], keeping the set at the grid point `keep.0` (if the run
-/// passes it) in `keep.1`: the reframing's whole, where it fails later, is
-/// cut at the next merge time from there instead of run there again from
-/// the reframing as a piece (measured at MODEL.md's guard, session 24:
-/// `(0, 1)`, `(1, 0)` and `(1, 1)` fail at 1.9–2.0 s and merge at 1.26 s).
+/// Runs the set `st` over `span`, which has no pause point, to the
+/// flight's end; at each time of `cfg.handoff` on the way, tries to finish
+/// the flight with the first-order engine from the set's box instead
+/// (sound either way: that box holds every state of the set, and each
+/// engine's tube holds every flight from its start set). If `keep` is
+/// given, the set at the grid point `keep.0` (if the run passes it) is
+/// kept in `keep.1`: the reframing's whole, where it fails later, is cut
+/// at the next merge time from there instead of run there again from the
+/// reframing as a piece (measured at MODEL.md's guard, session 24: `(0,
+/// 1)`, `(1, 0)` and `(1, 1)` fail at 1.9–2.0 s and merge at 1.26 s).
 #[allow(clippy::too_many_arguments)]
-fn run_to_end_kept(
+fn run_to_end(
     prob: &FlightProblem,
     tm_cfg: &TmConfig,
     cfg: &SplitConfig,
